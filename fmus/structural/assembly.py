@@ -1,0 +1,564 @@
+"""The spacecraft as one constrained system: rigid hub + deploying ANCF boom + tip mass (Eq. 31).
+
+Coordinates e (node-major, hub first so that the hub couples only to its neighbour, node 1):
+    free hub          e = [q_hub (12), q_1, ..., q_{n+1}]  (12 each: r, r_x, r_y, r_z)
+    clamped hub       e = [q_1, ..., q_{n+1}]               hub held at its reference placement
+    spin-driven hub   e = [q_1, ..., q_{n+1}]               hub turned at a prescribed constant rate
+Constraints: the six rigid-body constraints of the natural coordinates (free hub only) and the six of the
+beam-hub joint, Eq. (30) (rheonomic for the spin-driven hub).
+
+Residual (paper Eq. 31, with the tip mass and the external loads of the FMU):
+    M(t) e_dd + C(t) e_d + K(t) e + Q(e, t) - Q_T(e, T) - F_ext + Phi_e^T lam = 0,   Phi(e, t) = 0
+An effect that is switched off is not assembled: with a fixed length C = K = 0 and they are never built; with no
+heating Q_T is never evaluated; a clamped or spin-driven hub has no hub coordinates.
+
+Initial state [I]: the straight boom along the hub's u axis from its root R_bar u, deflected to the requested
+tip deflection in the hub's z direction by a static pre-solve (a tip force found by secant iteration), so that
+the start carries no spurious axial strain.  The deflected shape is at rest in space (the convention of the
+section-3 reference model): nodes that move through it with the mesh get the velocity x_dot_k d(q_k)/dx.  An
+initial spin rate turns everything rigidly about the hub axis through the hub centre (THEORY_NOTES (d)).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from fmus.structural import ancf_beam, beam_mesh, rigid_hub, sections
+from fmus.structural.deployment import DeploymentProfile
+from fmus.structural.generalized_alpha import AlphaState, GeneralizedAlpha, NewtonFailure
+
+HUB_MODES = ("clamped", "free", "spin-driven")
+SECTIONS = ("tube", "rectangle")
+STATIC_TOL = 1e-12          # relative force residual of the static pre-solve
+STATIC_MAX_ITER = 30
+DEFLECTION_SECANT_ITER = 8  # secant iterations on the tip force for the initial tip deflection
+H_MIN_FRACTION = 1.0 / 1024.0  # smallest sub-step as a fraction of solver.time_step before giving up
+
+
+class StructuralSolverError(RuntimeError):
+    """The structural solver could not advance (Newton failed down to the smallest sub-step)."""
+
+
+@dataclass(frozen=True)
+class StructuralConfig:
+    """Every physical datum and solver setting of the structure, SI, paper defaults (Table 1, section 4)."""
+
+    elements: int = 10
+    initial_length: float = 0.1
+    tip_mass: float = 1.5
+    initial_tip_deflection: float = 1e-3
+    section: str = "tube"
+    radius: float = 9.53e-3
+    thickness: float = 2.03e-4
+    width: float = 0.154
+    height: float = 9.52e-3
+    youngs_modulus: float = 152.18e9
+    poisson_ratio: float = 0.3
+    density: float = 8026.0
+    expansion_coefficient: float = 1.69e-5
+    deployment: bool = True
+    acceleration: float = 0.1
+    speed: float = 0.2
+    final_length: float = 7.5
+    hub: str = "free"
+    hub_mass: float = 500.0
+    hub_radius: float = 1.5
+    hub_height: float = 2.0
+    spin_rate: float = 0.0
+    thermal_loads: bool = True
+    reference_temperature: float = 290.0
+    time_step: float = 0.01
+    spectral_radius: float = 0.8
+    newton_tolerance: float = 1e-10
+    max_newton_iterations: int = 15
+
+    def __post_init__(self):
+        def positive(key, value):
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{key} must be > 0, got {value!r}")
+
+        def non_negative(key, value):
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise ValueError(f"{key} must be >= 0, got {value!r}")
+
+        if not isinstance(self.elements, (int, np.integer)) or self.elements < 1:
+            raise ValueError(f"boom.elements must be an integer >= 1, got {self.elements!r}")
+        if self.section not in SECTIONS:
+            raise ValueError(f"boom.section must be one of {SECTIONS}, got {self.section!r}")
+        if self.hub not in HUB_MODES:
+            raise ValueError(f"effects.hub must be one of {HUB_MODES}, got {self.hub!r}")
+        for key, value in [("boom.initial_length", self.initial_length), ("boom.radius", self.radius),
+                           ("boom.thickness", self.thickness), ("boom.width", self.width),
+                           ("boom.height", self.height), ("boom.youngs_modulus", self.youngs_modulus),
+                           ("boom.density", self.density), ("hub.mass", self.hub_mass),
+                           ("hub.height", self.hub_height), ("solver.time_step", self.time_step),
+                           ("solver.newton_tolerance", self.newton_tolerance),
+                           ("heating.initial_temperature", self.reference_temperature)]:
+            positive(key, value)
+        for key, value in [("boom.tip_mass", self.tip_mass), ("hub.radius", self.hub_radius),
+                           ("deployment.acceleration", self.acceleration),
+                           ("boom.expansion_coefficient", self.expansion_coefficient)]:
+            non_negative(key, value)
+        if not np.isfinite(self.initial_tip_deflection):
+            raise ValueError(f"boom.initial_tip_deflection must be finite, got {self.initial_tip_deflection!r}")
+        if not np.isfinite(self.spin_rate):
+            raise ValueError(f"hub.spin_rate_rpm must be finite, got {self.spin_rate!r}")
+        if not (-1.0 < self.poisson_ratio < 0.5):
+            raise ValueError(f"boom.poisson_ratio must be in (-1, 0.5), got {self.poisson_ratio!r}")
+        if not (0.0 <= self.spectral_radius <= 1.0):
+            raise ValueError(f"solver.spectral_radius must be in [0, 1], got {self.spectral_radius!r}")
+        if self.max_newton_iterations < 1:
+            raise ValueError(f"solver.max_newton_iterations must be >= 1, got {self.max_newton_iterations!r}")
+        if self.section == "tube" and self.thickness >= 2.0 * self.radius:
+            raise ValueError(f"boom.thickness={self.thickness} must be < 2*boom.radius={2 * self.radius}")
+        if self.deployment:
+            positive("deployment.final_length", self.final_length)
+            DeploymentProfile(self.initial_length, self.speed, self.final_length, self.acceleration)
+
+
+@dataclass
+class StructuralInputs:
+    """Inputs held over one advance: nodal temperatures [K] and external loads [N], [N m] (global frame)."""
+
+    T0: np.ndarray
+    T1: np.ndarray
+    T2: np.ndarray
+    tip_force: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    hub_torque: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass
+class StructuralState:
+    """Whole solver state (picklable): the integrator state plus the counters of the last advance."""
+
+    alpha: AlphaState
+    newton_iterations: int = 0
+    rejected_steps: int = 0
+    steps: int = 0
+
+
+class _BoomProblem:
+    """The DAE of Eq. (31) in the protocol of generalized_alpha: mass, forces, constraints."""
+
+    def __init__(self, model: "BoomStructure"):
+        self.m = model
+        self.n_coords = model.n_coords
+        self.n_constraints = model.n_constraints
+        self.inputs: StructuralInputs | None = None
+        self._t_cache = None
+
+    # ---- time-dependent data (length and the inertia matrices), cached per time
+    def _at(self, t):
+        if self._t_cache is not None and self._t_cache[0] == t:
+            return self._t_cache[1]
+        m = self.m
+        L, L_d, L_dd = m.length(t)
+        n = m.config.elements
+        l, l_d, l_dd = L / n, L_d / n, L_dd / n
+        data = {"l": l}
+        M_e, C_e, K_e = m.elements.inertia_matrices(l, l_d, l_dd)
+        M = m.mesh.assemble_matrix(M_e)
+        if m.moving:
+            data["C"] = m.embed(m.mesh.assemble_matrix(C_e))
+            data["K"] = m.embed(m.mesh.assemble_matrix(K_e))
+        data["M"] = (m.embed(M) + m.M_fixed).tocsc()
+        self._t_cache = (t, data)
+        return data
+
+    def mass(self, t):
+        return self._at(t)["M"]
+
+    def forces(self, q, v, t, jacobian):
+        m = self.m
+        d = self._at(t)
+        qb = q[m.beam_slice]
+        q_e = m.mesh.gather(qb)
+        Q_e, dQ_e = m.elements.elastic_forces(q_e, d["l"], jacobian=jacobian)
+        inp = self.inputs
+        if m.thermal:
+            QT_e, dQT_e = m.elements.thermal_forces(q_e, d["l"], inp.T0, inp.T1, inp.T2, jacobian=jacobian)
+            Q_e = Q_e - QT_e
+            if jacobian:
+                dQ_e = dQ_e - dQT_e
+        f = np.zeros(m.n_coords)
+        f[m.beam_slice] = m.mesh.scatter_vector(Q_e)
+        f[m.tip_slice] -= inp.tip_force
+        if m.hub_free and np.any(inp.hub_torque):
+            f[:12] -= rigid_hub.torque_generalized_force(q[:12], inp.hub_torque, m.config.hub_height)
+        K_t = C_t = None
+        if m.moving:
+            f += d["C"] @ v + d["K"] @ q
+        if jacobian:
+            K_t = m.embed(m.mesh.assemble_matrix(dQ_e))
+            if m.moving:
+                K_t = K_t + d["K"]
+                C_t = d["C"]
+            else:
+                C_t = m.zero
+        return f, K_t, C_t
+
+    # ---- constraints
+    def _hub(self, q, t):
+        m = self.m
+        if m.hub_free:
+            return q[:12], None, None
+        if m.config.hub == "spin-driven":
+            return rigid_hub.prescribed_spin(t, m.config.spin_rate, m.config.hub_height)
+        return m.qh0, np.zeros(12), np.zeros(12)
+
+    def constraints(self, q, t, lam=None):
+        m = self.m
+        nb0 = m.beam_slice.start
+        qh = self._hub(q, t)[0]
+        q1 = q[nb0:nb0 + 12]
+        rows, cols, vals = [], [], []
+        Phi = []
+        H = None
+        lam_joint = None if lam is None else lam[-6:]
+        Pj, Jh, Jn, Hj = rigid_hub.joint_constraints(qh, q1, m.config.hub_radius, lam=lam_joint)
+        r0 = 0
+        Hrows = []
+        if m.hub_free:
+            lam_rb = None if lam is None else lam[:6]
+            Pr, Jr, Hr = rigid_hub.rigid_body_constraints(qh, m.config.hub_height, lam=lam_rb)
+            Phi.append(Pr)
+            blocks = [sp.csr_matrix(Jr)]
+            r0 = 6
+        Phi.append(Pj)
+        Phi = np.concatenate(Phi)
+        J = sp.lil_matrix((m.n_constraints, m.n_coords))
+        if m.hub_free:
+            J[0:6, 0:12] = Jr
+            J[r0:r0 + 6, 0:12] = Jh
+        J[r0:r0 + 6, nb0:nb0 + 12] = Jn
+        J = J.tocsr()
+        if lam is not None:
+            Hm = sp.lil_matrix((m.n_coords, m.n_coords))
+            if m.hub_free:
+                Hm[0:12, 0:12] = Hr + Hj[:12, :12]
+                Hm[0:12, nb0:nb0 + 12] = Hj[:12, 12:]
+                Hm[nb0:nb0 + 12, 0:12] = Hj[12:, :12]
+            Hm[nb0:nb0 + 12, nb0:nb0 + 12] = Hm[nb0:nb0 + 12, nb0:nb0 + 12] + Hj[12:, 12:]
+            H = Hm.tocsr()
+        return Phi, J, H
+
+    def constraint_velocity_rhs(self, q, t):
+        m = self.m
+        if m.config.hub != "spin-driven":
+            return np.zeros(m.n_constraints)
+        # Phi_joint(qh(t), q1): Phi_t = J_hub qh_dot
+        qh, qh_d, _ = self._hub(q, t)
+        nb0 = m.beam_slice.start
+        _, Jh, _, _ = rigid_hub.joint_constraints(qh, q[nb0:nb0 + 12], m.config.hub_radius)
+        return -Jh @ qh_d
+
+    def constraint_acceleration_rhs(self, q, v, t):
+        """gamma with Phi_q a = gamma; all constraints are quadratic, so gamma = -(d/dt Phi_q) q_dot (...)."""
+        m = self.m
+        nb0 = m.beam_slice.start
+        qh, qh_d, qh_dd = self._hub(q, t)
+        if m.hub_free:
+            qh_d = v[:12]
+        q1, q1_d = q[nb0:nb0 + 12], v[nb0:nb0 + 12]
+        gam = []
+        if m.hub_free:
+            gam.append(-rigid_hub.rigid_body_velocity_terms(qh, qh_d, m.config.hub_height))
+        g = -rigid_hub.joint_velocity_terms(qh, q1, qh_d, q1_d, m.config.hub_radius)
+        if m.config.hub == "spin-driven":
+            _, Jh, _, _ = rigid_hub.joint_constraints(qh, q1, m.config.hub_radius)
+            g = g - Jh @ qh_dd
+        gam.append(g)
+        return np.concatenate(gam)
+
+
+class BoomStructure:
+    """Structural model of the spacecraft: build once from a config, then advance states."""
+
+    def __init__(self, config: StructuralConfig):
+        c = config
+        self.config = c
+        n = c.elements
+        if c.section == "tube":
+            section = sections.TubeSection(c.radius, c.thickness)
+        else:
+            section = sections.RectangleSection(c.width, c.height)
+        material = ancf_beam.BeamMaterial(c.youngs_modulus, c.poisson_ratio, c.density,
+                                          c.expansion_coefficient, c.reference_temperature)
+        self.section = section
+        self.elements = ancf_beam.AncfBeamElements(n, section, material)
+        self.mesh = beam_mesh.BeamMesh(self.elements)
+        self.profile = (DeploymentProfile(c.initial_length, c.speed, c.final_length, c.acceleration)
+                        if c.deployment else DeploymentProfile(c.initial_length))
+        self.moving = self.profile.moving
+        self.thermal = bool(c.thermal_loads)
+        self.hub_free = c.hub == "free"
+        self.n_nodes = n + 1
+        nb = 12 * (n + 1)
+        off = 12 if self.hub_free else 0
+        self.beam_slice = slice(off, off + nb)
+        self.n_coords = off + nb
+        self.n_constraints = 12 if self.hub_free else 6
+        tip0 = off + 12 * n
+        self.tip_slice = slice(tip0, tip0 + 3)
+        self.qh0 = rigid_hub.initial_hub_coordinates(c.hub_height)
+        # constant part of the mass matrix: hub (Eq. 29) and the tip point mass
+        Mf = sp.lil_matrix((self.n_coords, self.n_coords))
+        if self.hub_free:
+            Mf[0:12, 0:12] = rigid_hub.mass_matrix(c.hub_mass, c.hub_radius)
+        for i in range(3):
+            Mf[tip0 + i, tip0 + i] = c.tip_mass
+        self.M_fixed = Mf.tocsr()
+        self.zero = sp.csr_matrix((self.n_coords, self.n_coords))
+        self._embed_P = sp.eye(self.n_coords, nb, k=-off, format="csr") if off else None
+        self.integrator = GeneralizedAlpha(c.spectral_radius, tol=c.newton_tolerance,
+                                           max_iterations=c.max_newton_iterations)
+        self.problem = _BoomProblem(self)
+
+    # ---- helpers
+    def length(self, t):
+        """(L, L_dot, L_ddot) at time t [m, m/s, m/s2]."""
+        return self.profile(t)
+
+    def embed(self, A_beam):
+        """Place a beam-sized matrix into the system matrix (hub rows/columns zero)."""
+        if self._embed_P is None:
+            return A_beam.tocsr()
+        P = self._embed_P
+        return (P @ A_beam @ P.T).tocsr()
+
+    def _neutral_inputs(self):
+        T = np.full(self.n_nodes, self.config.reference_temperature)
+        z = np.zeros(self.n_nodes)
+        return StructuralInputs(T, z.copy(), z.copy())
+
+    def check_inputs(self, inputs: StructuralInputs):
+        """Raise ValueError naming the first bad input value."""
+        for name in ("T0", "T1", "T2"):
+            arr = np.asarray(getattr(inputs, name), dtype=float)
+            if arr.shape != (self.n_nodes,):
+                raise ValueError(f"{name} must have {self.n_nodes} nodal values, got shape {arr.shape}")
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                raise ValueError(f"{name}[{bad[0] + 1}] is {arr[bad[0]]}")
+            if name == "T0" and np.any(arr <= 0):
+                k = int(np.flatnonzero(arr <= 0)[0])
+                raise ValueError(f"T0[{k + 1}] must be > 0 K, got {arr[k]}")
+        for name in ("tip_force", "hub_torque"):
+            arr = np.asarray(getattr(inputs, name), dtype=float)
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                raise ValueError(f"{name}[{bad[0] + 1}] is {arr[bad[0]]}")
+
+    # ---- initial state
+    def _root_frame(self, qh):
+        u, v = qh[6:9], qh[9:12]
+        w = (qh[3:6] - qh[0:3]) / self.config.hub_height
+        root = 0.5 * (qh[0:3] + qh[3:6]) + self.config.hub_radius * u
+        return root, u, v, w
+
+    def _static_deflection(self, qb_straight, root_dofs_fixed, L, P_dir):
+        """Static shape under a tip force P along P_dir giving the requested tip deflection."""
+        c = self.config
+        target = c.initial_tip_deflection
+        if target == 0.0:
+            return qb_straight
+        n = c.elements
+        l = L / n
+        nb = qb_straight.size
+        free = np.setdiff1d(np.arange(nb), root_dofs_fixed)
+        root = qb_straight[0:3]
+        tip = slice(12 * n, 12 * n + 3)
+
+        def solve(P, q):
+            f_ext = np.zeros(nb)
+            f_ext[tip] = P * P_dir
+            for _ in range(STATIC_MAX_ITER):
+                Q_e, dQ_e = self.elements.elastic_forces(self.mesh.gather(q), l, jacobian=True)
+                r = self.mesh.scatter_vector(Q_e) - f_ext
+                K = self.mesh.assemble_matrix(dQ_e).tocsc()[free][:, free]
+                dq = sp.linalg.spsolve(K.tocsc(), -r[free])
+                q = q.copy()
+                q[free] += dq
+                scale = max(np.linalg.norm(f_ext), 1e-300)
+                if np.linalg.norm(r[free]) <= STATIC_TOL * scale and np.linalg.norm(dq) < 1e-14 * (1 + np.linalg.norm(q)):
+                    break
+            return q, float(P_dir @ (q[tip] - root))
+
+        EI = c.youngs_modulus * (self.section.I_yy if abs(P_dir[2]) >= abs(P_dir[1]) else self.section.I_zz)
+        P0 = 3.0 * EI * target / L**3
+        q1, d1 = solve(P0, qb_straight)
+        P1 = P0 * target / d1
+        q2, d2 = solve(P1, q1)
+        for _ in range(DEFLECTION_SECANT_ITER):
+            if abs(d2 - target) <= 1e-12 * abs(target):
+                break
+            P0, d1, P1 = P1, d2, P1 + (target - d2) * (P1 - P0) / (d2 - d1)
+            q2, d2 = solve(P1, q2)
+        return q2
+
+    def _frozen_shape_velocity(self, qb, L, L_d):
+        """Nodal rates for a deflected shape at rest in space while the mesh moves (x_dot_k = (k-1) l_dot).
+
+        The rate of node k is x_dot_k times the spatial x-derivative of its coordinates; the derivative of the
+        interpolated field is taken by central differences across the node (mean of both sides).
+        """
+        n = self.config.elements
+        l, l_d = L / n, L_d / n
+        qd = np.zeros_like(qb)
+        if l_d == 0.0:
+            return qd
+        dx = 1e-6 * l
+        for k in range(1, n + 1):
+            xk = k * l
+            plus = _interpolate_field(qb, l, n, min(xk + dx, n * l))
+            minus = _interpolate_field(qb, l, n, xk - dx)
+            span = min(xk + dx, n * l) - (xk - dx)
+            qd[12 * k:12 * k + 12] = k * l_d * (plus - minus) / span
+        return qd
+
+    def initial_state(self) -> StructuralState:
+        """Consistent initial state at t = 0 (positions, velocities, accelerations, multipliers)."""
+        c = self.config
+        n = c.elements
+        L, L_d, _ = self.length(0.0)
+        qh = self.qh0.copy()
+        root, u, v, w = self._root_frame(qh)
+        qb = self.mesh.reference_configuration(L, root=root, axis=u, y_axis=v)
+        root_fixed = np.arange(0, 12)   # clamp node 1 fully for the pre-solve only
+        qb = self._static_deflection(qb, root_fixed, L, w)
+        qd_b = self._frozen_shape_velocity(qb, L, L_d)
+        q = np.zeros(self.n_coords)
+        qd = np.zeros(self.n_coords)
+        q[self.beam_slice] = qb
+        qd[self.beam_slice] = qd_b
+        if self.hub_free:
+            q[:12] = qh
+        if c.spin_rate != 0.0 and c.hub != "clamped":
+            omega = c.spin_rate * w
+            centre = 0.5 * (qh[0:3] + qh[3:6])
+            if self.hub_free:
+                qd[:12] = rigid_hub.rigid_velocity(qh, omega, np.zeros(3))
+            nodes = qb.reshape(n + 1, 4, 3)
+            spin = np.empty_like(nodes)
+            spin[:, 0] = np.cross(omega, nodes[:, 0] - centre)
+            spin[:, 1:] = np.cross(omega, nodes[:, 1:])
+            qd[self.beam_slice] += spin.ravel()
+        self.problem.inputs = self._neutral_inputs()
+        alpha = self.integrator.initialize(self.problem, 0.0, q, qd)
+        return StructuralState(alpha=alpha)
+
+    # ---- time stepping
+    def advance(self, state: StructuralState, t_end: float, inputs: StructuralInputs) -> StructuralState:
+        """Integrate from state.alpha.t to t_end with sub-steps of at most solver.time_step."""
+        self.check_inputs(inputs)
+        if not np.isfinite(t_end) or t_end < state.alpha.t:
+            raise ValueError(f"cannot advance from t={state.alpha.t} to t={t_end}")
+        self.problem.inputs = inputs
+        h = self.config.time_step
+        if t_end - state.alpha.t <= 1e-14 * max(1.0, abs(t_end)):
+            return dataclasses.replace(state, newton_iterations=0, rejected_steps=0, steps=0)
+        try:
+            alpha, stats = self.integrator.advance(self.problem, state.alpha, t_end, h,
+                                                   h_min=h * H_MIN_FRACTION)
+        except NewtonFailure as exc:
+            raise StructuralSolverError(f"structural solver failed: {exc}") from exc
+        if not np.all(np.isfinite(alpha.q)):
+            raise StructuralSolverError(f"structural solution is not finite at t={alpha.t}")
+        return StructuralState(alpha=alpha, newton_iterations=stats.newton_iterations,
+                               rejected_steps=stats.rejected, steps=stats.steps)
+
+    # ---- outputs
+    def hub_coordinates(self, state):
+        """(q_hub, q_hub_dot) at the state's time."""
+        a = state.alpha
+        if self.hub_free:
+            return a.q[:12], a.v[:12]
+        qh, qh_d, _ = self.problem._hub(a.q, a.t)
+        return qh, qh_d
+
+    def outputs(self, state: StructuralState) -> dict:
+        """Named outputs of the state (see the module docstring of the FMU for the list)."""
+        c = self.config
+        a = state.alpha
+        n = c.elements
+        qb, vb = a.q[self.beam_slice], a.v[self.beam_slice]
+        nodes = qb.reshape(n + 1, 4, 3)
+        qh, qh_d = self.hub_coordinates(state)
+        A = rigid_hub.hub_frame(qh, c.hub_height)
+        d = A.T @ (nodes[-1, 0] - nodes[0, 0])
+        L, L_d, _ = self.length(a.t)
+        angle_unsigned, angle_planar = rigid_hub.attitude_angle(qh, c.hub_height)
+        angle = angle_planar if c.spin_rate == 0.0 else angle_unsigned
+        Phi, _, _ = self.problem.constraints(a.q, a.t)
+        return {
+            "rz": nodes[:, 3].copy(),
+            "tip_deflection_y": float(d[1]),
+            "tip_deflection_z": float(d[2]),
+            "tip_position": nodes[-1, 0].copy(),
+            "hub_attitude_angle": float(angle),
+            "boom_length": float(L),
+            "boom_length_rate": float(L_d),
+            "kinetic_energy": self.kinetic_energy(state),
+            "strain_energy": float(self.elements.strain_energy(self.mesh.gather(qb), L / n)),
+            "constraint_residual": float(np.max(np.abs(Phi))),
+            "newton_iterations": int(state.newton_iterations),
+            "rejected_steps": int(state.rejected_steps),
+        }
+
+    def kinetic_energy(self, state) -> float:
+        """Material kinetic energy of boom (including the mesh motion), tip mass and hub [J]."""
+        c = self.config
+        a = state.alpha
+        n = c.elements
+        L, L_d, _ = self.length(a.t)
+        qb, vb = a.q[self.beam_slice], a.v[self.beam_slice]
+        T = 0.0
+        _, vel, mass = self.elements.material_points(self.mesh.gather(qb), self.mesh.gather(vb), L / n, L_d / n)
+        T += 0.5 * float(np.sum(mass * np.sum(vel**2, axis=1)))
+        T += 0.5 * c.tip_mass * float(vb[12 * n:12 * n + 3] @ vb[12 * n:12 * n + 3])
+        qh, qh_d = self.hub_coordinates(state)
+        T += 0.5 * float(qh_d @ rigid_hub.mass_matrix(c.hub_mass, c.hub_radius) @ qh_d) if c.hub != "clamped" else 0.0
+        return T
+
+    def momentum(self, state):
+        """(linear [kg m/s], angular about the origin [kg m2/s]) of hub, boom and tip mass."""
+        c = self.config
+        a = state.alpha
+        n = c.elements
+        L, L_d, _ = self.length(a.t)
+        qb, vb = a.q[self.beam_slice], a.v[self.beam_slice]
+        pos, vel, mass = self.elements.material_points(self.mesh.gather(qb), self.mesh.gather(vb), L / n, L_d / n)
+        P = (mass[:, None] * vel).sum(axis=0)
+        H = np.cross(pos, mass[:, None] * vel).sum(axis=0)
+        rt, vt = qb[12 * n:12 * n + 3], vb[12 * n:12 * n + 3]
+        P = P + c.tip_mass * vt
+        H = H + c.tip_mass * np.cross(rt, vt)
+        if c.hub != "clamped":
+            qh, qh_d = self.hub_coordinates(state)
+            Ph, Hh = rigid_hub.momentum(qh, qh_d, c.hub_mass, c.hub_radius)
+            P, H = P + Ph, H + Hh
+        return P, H
+
+
+def _hermite(xi, l):
+    """Cubic Hermite functions N1, N2, N5, N6 of Eq. (6) and their xi-derivatives."""
+    N = np.array([1 - 3 * xi**2 + 2 * xi**3, l * (xi - 2 * xi**2 + xi**3), 3 * xi**2 - 2 * xi**3, l * (-xi**2 + xi**3)])
+    dN = np.array([-6 * xi + 6 * xi**2, l * (1 - 4 * xi + 3 * xi**2), 6 * xi - 6 * xi**2, l * (-2 * xi + 3 * xi**2)])
+    return N, dN
+
+
+def _interpolate_field(qb, l, n, x):
+    """Nodal-type coordinates [r, r_x, r_y, r_z] of the ANCF field at axial position x (0 <= x <= n l)."""
+    j = min(int(x // l), n - 1)
+    xi = (x - j * l) / l
+    a = qb[12 * j:12 * j + 12].reshape(4, 3)
+    b = qb[12 * j + 12:12 * j + 24].reshape(4, 3)
+    N, dN = _hermite(xi, l)
+    r = N[0] * a[0] + N[1] * a[1] + N[2] * b[0] + N[3] * b[1]
+    r_x = (dN[0] * a[0] + dN[1] * a[1] + dN[2] * b[0] + dN[3] * b[1]) / l
+    r_y = (1 - xi) * a[2] + xi * b[2]
+    r_z = (1 - xi) * a[3] + xi * b[3]
+    return np.concatenate([r, r_x, r_y, r_z])

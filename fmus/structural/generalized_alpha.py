@@ -1,0 +1,594 @@
+"""Generalized-alpha integrator for index-3 constrained mechanical systems (paper Eq. 31; Arnold & Bruls 2007).
+
+Solves the differential-algebraic system
+
+    M(t) a + f(q, v, t) + Phi_q(q, t)^T lam = 0,        Phi(q, t) = 0,
+
+where ``f`` collects everything that is not inertia of the generalized accelerations (for the boom:
+C(t) v + K(t) q + Q(q, t) - F_ext of Eq. 31).  Rheonomic constraints (a hub spun at a prescribed rate)
+are allowed.
+
+One step t_n -> t_{n+1} = t_n + h (THEORY_NOTES (c); Arnold & Bruls 2007, Eqs. 2.6-2.8), with the true
+acceleration ``a`` and the auxiliary acceleration ``acc``:
+
+    q_{n+1}   = q_n + h v_n + h^2 (1/2 - beta) acc_n + h^2 beta acc_{n+1}
+    v_{n+1}   = v_n + h (1 - gamma) acc_n + h gamma acc_{n+1}
+    (1 - alpha_m) acc_{n+1} + alpha_m acc_n = (1 - alpha_f) a_{n+1} + alpha_f a_n
+    M(t_{n+1}) a_{n+1} + f(q_{n+1}, v_{n+1}, t_{n+1}) + Phi_q^T lam_{n+1} = 0,   Phi(q_{n+1}, t_{n+1}) = 0
+
+with alpha_m = (2 rho_inf - 1)/(rho_inf + 1), alpha_f = rho_inf/(rho_inf + 1), gamma = 1/2 + alpha_f - alpha_m,
+beta = (gamma + 1/2)^2 / 4.  The equilibrium is imposed at t_{n+1}, not at an interpolated time.
+
+Newton on (q_{n+1}, lam_{n+1}) with the scaled iteration matrix of Bottasso, Bauchau & Cardona (2008):
+the dynamic rows are multiplied by beta h^2 and the multiplier unknown is lam_tilde = beta h^2 lam, so
+
+    [ (1-alpha_m)/(1-alpha_f) M + gamma h C_t + beta h^2 (K_t + H)   Phi_q^T ] [dq       ]     [ beta h^2 r ]
+    [ Phi_q                                                           0      ] [dlam_tilde] = - [ Phi        ]
+
+stays O(1) as h -> 0 (unscaled, its condition number grows like h^-4).  On top of that the matrix is
+equilibrated symmetrically (Jacobi on the dynamic block, row-max on the constraint block), because the
+boom mixes a 500 kg hub with 1e-11 kg m^2 gradient inertias.  Sparse LU with partial pivoting (SuperLU);
+every solve's backward error is checked.
+
+Convergence (all three must hold, tolerances relative so that the stiff axial/bending ratio EA/EI ~ 2e4 of
+the boom does not put an absolute test at the round-off floor):
+  * increment: eta ||dq||_inf / (1 + ||q||_inf) <= tol, eta = theta/(1 - theta) from the observed contraction
+    theta (Hairer & Wanner's estimate, essential for modified Newton), eta = 1 on the first increment;
+  * residual, relative to the force level: |r_i| <= tol F + floor_i for every row, with
+    F = ||M a||_inf + ||f||_inf + ||Phi_q^T lam||_inf and the round-off floor
+    floor_i = ROUNDOFF_FACTOR eps (1 + ||q||_inf) d_i / (beta h^2), d_i the row's diagonal of the scaled
+    iteration matrix.  The floor is what a = beta'(q - q_base) can resolve once q is exact to eps: it
+    dominates at small h and is the well-known eps/h^2 limit of lam in index-3 formulations;
+  * constraints: ||Phi||_inf <= tol (1 + ||q||_inf)  (tol times a length scale).
+
+Starting values (Arnold & Bruls 2007, Sec. 4): ``initialize`` computes consistent a_0 and lam_0.  With the
+plain choice acc_0 = a_0 the positions and velocities are second-order accurate, but lam and a carry an
+O(h) error that decays like rho_inf^n (it does not decay for rho_inf = 1).  Passing ``h_start`` perturbs
+acc_0 = a_0 + (alpha_m - alpha_f) h da/dt(t_0), with da/dt from a second consistent-acceleration solve
+one step ahead, which makes lam second order from the first step.  The auxiliary acceleration approximates
+a(t_n + (alpha_m - alpha_f) h), so a change of step size (step rejection in ``advance``) again costs an
+O(h) transient in lam.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Protocol
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+# --- tuning constants -------------------------------------------------------------------------------------------
+NEWTON_TOL = 1e-10              # relative increment / displacement-equivalent residual / constraint (x length)
+MAX_NEWTON_ITERATIONS = 15      # more than this means the step is too large: reject and halve
+THETA_REFRESH = 0.3             # contraction worse than this with a reused matrix: re-evaluate and refactor
+THETA_DIVERGE = 2.0             # contraction worse than this with a fresh matrix: Newton diverges, give up
+REFRESH_AFTER_ITERATIONS = 5    # a step that needed more solves than this refactors at the start of the next
+INITIAL_PHI_TOL = 1e-8          # ||Phi(q0)|| above this (x (1 + ||q0||)) is an inconsistent start, not round-off
+LINEAR_BACKWARD_ERROR_TOL = 1e-11   # normwise backward error of one LU solve; one refinement step, then fail
+ROUNDOFF_FACTOR = 10.0          # residual floor = this x eps x (1 + |q|) x (row diagonal) / (beta h^2): the
+                                # accuracy to which a = beta'(q - q_base) can be formed once q is exact to eps
+EPS = np.finfo(float).eps
+DIAG_FLOOR = 1e-300             # floor of |diagonal| in the equilibration (a coordinate with no mass/stiffness)
+H_RELATIVE_MATCH = 1e-9         # a cached factorisation is reused for step sizes equal to this relative precision
+DEFAULT_MIN_STEP_FRACTION = 2.0**-10   # advance(): default h_min = h * this
+STEP_SLACK = 1e-9               # advance(): a remainder within this relative margin of h is taken in one step
+
+
+class DAEProblem(Protocol):
+    """Duck-typed problem protocol (see module docstring for the equations)."""
+
+    n_coords: int
+    n_constraints: int
+
+    def mass(self, t): ...                                  # sparse (n, n); may depend on t, not on q
+    def forces(self, q, v, t, jacobian: bool): ...          # (f, K_t = df/dq, C_t = df/dv) or (f, None, None)
+    def constraints(self, q, t, lam=None): ...              # (Phi (m,), Phi_q (m, n), H = d(Phi_q^T lam)/dq or None)
+    def constraint_velocity_rhs(self, q, t): ...            # -Phi_t, so that Phi_q v = rhs
+    def constraint_acceleration_rhs(self, q, v, t): ...     # gamma, so that Phi_q a = gamma
+
+
+class NewtonFailure(RuntimeError):
+    """Newton did not converge in a step; carries ``t`` [s], ``h`` [s], ``reason`` and the ``info`` of the try."""
+
+    def __init__(self, message, *, t=None, h=None, reason="", info=None):
+        super().__init__(message)
+        self.t = t
+        self.h = h
+        self.reason = reason
+        self.info = info
+
+
+@dataclass
+class AlphaState:
+    """Integrator state at time t: coordinates q, velocities v, true accelerations a, auxiliary accelerations
+    acc (Arnold-Bruls), Lagrange multipliers lam.  Plain numpy, picklable."""
+
+    t: float
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    acc: np.ndarray
+    lam: np.ndarray
+
+    def copy(self) -> "AlphaState":
+        """Deep copy."""
+        return AlphaState(float(self.t), self.q.copy(), self.v.copy(), self.a.copy(), self.acc.copy(),
+                          self.lam.copy())
+
+
+@dataclass
+class StepInfo:
+    """Outcome of one Newton solve (one step attempt)."""
+
+    iterations: int = 0                # linear solves (Newton iterations)
+    converged: bool = False
+    residual_norm: float = np.inf      # max_i |r_i| / (tol F + floor_i) at acceptance (<= 1 when converged) [-]
+    constraint_norm: float = np.inf    # ||Phi||_inf at acceptance [constraint units, m or -]
+    increment_norm: float = np.inf     # eta ||dq|| / (1 + ||q||) of the last increment [-]
+    force_residual: float = np.inf     # ||r||_inf / F, F = ||M a||_inf + ||f||_inf + ||Phi_q^T lam||_inf [-]
+    factorizations: int = 0            # LU factorisations done in this step
+    contraction: float = np.nan        # last observed contraction rate theta
+    reason: str = ""                   # why it failed (empty when converged)
+
+
+@dataclass
+class AdvanceStats:
+    """Counters of one ``advance`` call (wall times from time.perf_counter) [s]."""
+
+    steps: int = 0
+    rejected: int = 0
+    newton_iterations: int = 0
+    factorizations: int = 0
+    max_constraint_norm: float = 0.0
+    min_step: float = np.inf
+    time_residual: float = 0.0         # problem.forces/constraints without Jacobian, plus residual assembly
+    time_jacobian: float = 0.0         # problem.forces/constraints with Jacobian
+    time_factorization: float = 0.0    # iteration-matrix assembly, equilibration and LU
+    time_solve: float = 0.0            # LU solves and their residual checks
+    time_total: float = 0.0
+    failures: list = field(default_factory=list)   # (t, h, reason) of each rejected attempt
+
+
+def _as_sparse(A, shape):
+    """Return A as a scipy sparse matrix of the given shape (dense input accepted)."""
+    if A is None:
+        return sp.csr_matrix(shape)
+    if sp.issparse(A):
+        if A.shape != shape:
+            raise ValueError(f"matrix has shape {A.shape}, expected {shape}")
+        return A
+    A = np.asarray(A, dtype=float)
+    if A.shape != shape:
+        raise ValueError(f"matrix has shape {A.shape}, expected {shape}")
+    return sp.csr_matrix(A)
+
+
+class _Factorization:
+    """Equilibrated sparse LU of a saddle-point matrix [[S, G^T], [G, 0]] with its scaling D (A_eq = D A D)."""
+
+    def __init__(self, S, G, equilibrate=True):
+        n = S.shape[0]
+        m = G.shape[0]
+        Sc = S.tocoo()
+        Gc = G.tocoo()
+        rows = np.concatenate([Sc.row, Gc.row + n, Gc.col])
+        cols = np.concatenate([Sc.col, Gc.col, Gc.row + n])
+        data = np.concatenate([Sc.data, Gc.data, Gc.data]).astype(float)
+        diag = np.zeros(n)
+        on = Sc.row == Sc.col
+        np.add.at(diag, Sc.row[on], Sc.data[on])
+        self.diag_S = diag                           # diagonal of S (unequilibrated), for the residual test
+        if equilibrate:
+            adiag = np.abs(diag)
+            floor = max(DIAG_FLOOR, np.finfo(float).eps * (adiag.max() if n else 1.0) * 1e-3)
+            d = np.empty(n + m)
+            d[:n] = 1.0 / np.sqrt(np.maximum(adiag, floor))
+            gmax = np.zeros(m)
+            if m:
+                np.maximum.at(gmax, Gc.row, np.abs(Gc.data) * d[:n][Gc.col])
+            d[n:] = 1.0 / np.where(gmax > 0.0, gmax, 1.0)
+            data = data * d[rows] * d[cols]
+        else:
+            d = np.ones(n + m)
+        self.d = d
+        self.n, self.m = n, m
+        A = sp.csc_matrix((data, (rows, cols)), shape=(n + m, n + m))
+        self.A = A
+        self.normA = float(abs(A).sum(axis=1).max()) if n + m else 0.0
+        try:
+            self.lu = spla.splu(A)
+        except RuntimeError as exc:                  # "Factor is exactly singular"
+            raise NewtonFailure(f"iteration matrix is singular: {exc}", reason="singular matrix") from exc
+
+    def solve(self, b):
+        """Solve A x = b; check the normwise backward error, refine once if needed."""
+        be = self.d * b
+        y = self.lu.solve(be)
+        res = be - self.A @ y
+        scale = self.normA * np.max(np.abs(y), initial=0.0) + np.max(np.abs(be), initial=0.0)
+        err = np.max(np.abs(res), initial=0.0) / scale if scale > 0.0 else 0.0
+        if not np.isfinite(err) or err > LINEAR_BACKWARD_ERROR_TOL:
+            y = y + self.lu.solve(res)
+            res = be - self.A @ y
+            scale = self.normA * np.max(np.abs(y), initial=0.0) + np.max(np.abs(be), initial=0.0)
+            err = np.max(np.abs(res), initial=0.0) / scale if scale > 0.0 else 0.0
+            if not np.isfinite(err) or err > LINEAR_BACKWARD_ERROR_TOL:
+                raise NewtonFailure(f"linear solve inaccurate: backward error {err:.3g} after refinement",
+                                    reason="ill-conditioned iteration matrix")
+        return self.d * y
+
+
+class GeneralizedAlpha:
+    """Generalized-alpha method of Arnold & Bruls (2007) for index-3 DAEs, scaled iteration matrix, modified Newton.
+
+    Parameters
+    ----------
+    rho_inf : float
+        Spectral radius at infinite frequency, in [0, 1] (1: no numerical dissipation, trapezoidal-like).
+    tol : float
+        Newton tolerance, relative (see module docstring) [-].
+    max_iterations : int
+        Newton iterations (linear solves) per step before the step is declared failed.
+    modified_newton : bool
+        Reuse the LU factorisation across iterations and steps while it contracts fast (THETA_REFRESH).
+    scaled : bool
+        Use the beta h^2 scaling of the dynamic rows and lam_tilde = beta h^2 lam (Bottasso et al. 2008).
+        False gives the plain iteration matrix, only for demonstrating why the scaling is needed.
+    equilibrate : bool
+        Symmetric diagonal equilibration of the iteration matrix before the LU.
+    theta_refresh : float
+        Contraction rate above which a reused matrix is refreshed.
+
+    Attributes
+    ----------
+    alpha_m, alpha_f, gamma, beta : float
+        Method coefficients (Arnold-Bruls sign convention, THEORY_NOTES (c)).
+    order : int
+        Order of accuracy in q, v (and in lam with the perturbed start or after the start transient).
+    """
+
+    order = 2
+
+    def __init__(self, rho_inf=0.8, *, tol=NEWTON_TOL, max_iterations=MAX_NEWTON_ITERATIONS,
+                 modified_newton=True, scaled=True, equilibrate=True, theta_refresh=THETA_REFRESH):
+        if not (np.isfinite(rho_inf) and 0.0 <= rho_inf <= 1.0):
+            raise ValueError(f"rho_inf must be in [0, 1], got {rho_inf!r}")
+        if not (np.isfinite(tol) and tol > 0.0):
+            raise ValueError(f"tol must be > 0, got {tol!r}")
+        if int(max_iterations) < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {max_iterations!r}")
+        if not (0.0 < theta_refresh < 1.0):
+            raise ValueError(f"theta_refresh must be in (0, 1), got {theta_refresh!r}")
+        self.rho_inf = float(rho_inf)
+        self.alpha_m = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
+        self.alpha_f = rho_inf / (rho_inf + 1.0)
+        self.gamma = 0.5 + self.alpha_f - self.alpha_m
+        self.beta = 0.25 * (self.gamma + 0.5) ** 2
+        self.tol = float(tol)
+        self.max_iterations = int(max_iterations)
+        self.modified_newton = bool(modified_newton)
+        self.scaled = bool(scaled)
+        self.equilibrate = bool(equilibrate)
+        self.theta_refresh = float(theta_refresh)
+        self._cache = None          # (key, _Factorization, coefficient h) reused by modified Newton
+        self._counters = dict(time_residual=0.0, time_jacobian=0.0, time_factorization=0.0, time_solve=0.0,
+                              factorizations=0)
+
+    # ------------------------------------------------------------------------------------------------------------
+    def reset_cache(self):
+        """Forget the stored factorisation (e.g. after the problem changed its structure)."""
+        self._cache = None
+
+    def _consistent_solve(self, problem, t, q):
+        """Factor [M Phi_q^T; Phi_q 0] at (q, t) and return (factorization, Phi, Phi_q, M)."""
+        n = problem.n_coords
+        m = problem.n_constraints
+        M = _as_sparse(problem.mass(t), (n, n))
+        Phi, Phi_q, _ = problem.constraints(q, t)
+        Phi_q = _as_sparse(Phi_q, (m, n))
+        fac = _Factorization(M, Phi_q, self.equilibrate)
+        return fac, np.asarray(Phi, float).reshape(m), Phi_q, M
+
+    def _consistent_acceleration(self, problem, t, q, v, fac):
+        """Solve [M Phi_q^T; Phi_q 0][a; lam] = [-f; gamma] with a given factorisation."""
+        n = problem.n_coords
+        f, _, _ = problem.forces(q, v, t, False)
+        gam = np.asarray(problem.constraint_acceleration_rhs(q, v, t), float).reshape(problem.n_constraints)
+        x = fac.solve(np.concatenate([-np.asarray(f, float).reshape(n), gam]))
+        return x[:n], x[n:]
+
+    def initialize(self, problem, t0, q0, v0, *, h_start=None) -> AlphaState:
+        """Consistent initial state.
+
+        Parameters
+        ----------
+        problem : DAEProblem
+        t0 : float
+            Initial time [s].
+        q0 : array (n,)
+            Initial coordinates; must satisfy Phi(q0, t0) = 0 (checked) [m, -].
+        v0 : array (n,)
+            Initial velocities; replaced by the minimum-M-norm correction that satisfies Phi_q v = -Phi_t [m/s].
+        h_start : float, optional
+            Step size of the first step [s].  If given, acc_0 = a_0 + (alpha_m - alpha_f) h_start da/dt(t0)
+            (Arnold & Bruls' perturbed start, makes lam second order from step 1); else acc_0 = a_0.
+
+        Returns
+        -------
+        AlphaState
+            with a_0, lam_0 from [M Phi_q^T; Phi_q 0][a; lam] = [-f; gamma].
+
+        Raises
+        ------
+        ValueError
+            if shapes are wrong or |Phi(q0, t0)| > INITIAL_PHI_TOL (1 + |q0|).
+        """
+        n, m = int(problem.n_coords), int(problem.n_constraints)
+        q0 = np.array(q0, dtype=float).reshape(-1)
+        v0 = np.array(v0, dtype=float).reshape(-1)
+        if q0.shape != (n,) or not np.all(np.isfinite(q0)):
+            raise ValueError(f"q0 must be {n} finite values, got shape {q0.shape}")
+        if v0.shape != (n,) or not np.all(np.isfinite(v0)):
+            raise ValueError(f"v0 must be {n} finite values, got shape {v0.shape}")
+        t0 = float(t0)
+        fac, Phi, Phi_q, M = self._consistent_solve(problem, t0, q0)
+        phi_norm = np.max(np.abs(Phi), initial=0.0)
+        if phi_norm > INITIAL_PHI_TOL * (1.0 + np.max(np.abs(q0))):
+            raise ValueError(f"q0 violates the constraints: max|Phi(q0, t0)| = {phi_norm:.3e} "
+                             f"(limit {INITIAL_PHI_TOL:.1e} x (1 + |q0|)); project q0 first")
+        rhs_v = np.asarray(problem.constraint_velocity_rhs(q0, t0), float).reshape(m)
+        v = fac.solve(np.concatenate([M @ v0, rhs_v]))[:n]
+        a0, lam0 = self._consistent_acceleration(problem, t0, q0, v, fac)
+        acc0 = a0.copy()
+        if h_start is not None:
+            h_start = float(h_start)
+            if not (np.isfinite(h_start) and h_start > 0.0):
+                raise ValueError(f"h_start must be > 0 s, got {h_start!r}")
+            # da/dt by a forward difference over one step: consistent acceleration at the Taylor-predicted state
+            q1 = q0 + h_start * v + 0.5 * h_start**2 * a0
+            v1 = v + h_start * a0
+            fac1, _, _, _ = self._consistent_solve(problem, t0 + h_start, q1)
+            a1, _ = self._consistent_acceleration(problem, t0 + h_start, q1, v1, fac1)
+            acc0 = a0 + (self.alpha_m - self.alpha_f) * h_start * (a1 - a0) / h_start
+        return AlphaState(t0, q0, v, a0, acc0, lam0)
+
+    # ------------------------------------------------------------------------------------------------------------
+    def _build(self, problem, q, v, lam, t, h, M, c):
+        """Evaluate the tangent at (q, v, lam, t) and factor the (scaled) iteration matrix."""
+        n, m = problem.n_coords, problem.n_constraints
+        t_a = time.perf_counter()
+        _, K_t, C_t = problem.forces(q, v, t, True)
+        _, Phi_q, H = problem.constraints(q, t, lam)
+        t_b = time.perf_counter()
+        beta, gamma = self.beta, self.gamma
+        mass_coef = (1.0 - self.alpha_m) / (1.0 - self.alpha_f)     # = beta h^2 * beta'
+        s = beta * h * h if self.scaled else 1.0
+        # iteration matrix S_t = beta' M + gamma' C_t + K_t + H, times s
+        parts = [(mass_coef / (beta * h * h) * s, M)]
+        if C_t is not None:
+            parts.append((gamma / (beta * h) * s, _as_sparse(C_t, (n, n))))
+        if K_t is not None:
+            parts.append((s, _as_sparse(K_t, (n, n))))
+        if H is not None:
+            parts.append((s, _as_sparse(H, (n, n))))
+        coos = [A.tocoo() for _, A in parts]
+        S = sp.coo_matrix((np.concatenate([cf * A.data for (cf, _), A in zip(parts, coos)]),
+                           (np.concatenate([A.row for A in coos]), np.concatenate([A.col for A in coos]))),
+                          shape=(n, n))
+        fac = _Factorization(S, _as_sparse(Phi_q, (m, n)), self.equilibrate)
+        # diagonal of the *scaled* S for the displacement-equivalent residual, whatever `scaled` is
+        fac.diag_scaled = np.maximum(np.abs(fac.diag_S * (beta * h * h / s)), DIAG_FLOOR)
+        t_c = time.perf_counter()
+        self._counters["time_jacobian"] += t_b - t_a
+        self._counters["time_factorization"] += t_c - t_b
+        self._counters["factorizations"] += 1
+        self._cache = (c, fac, h)
+        return fac
+
+    def step(self, problem, state: AlphaState, h) -> tuple[AlphaState, StepInfo]:
+        """One generalized-alpha step of size h [s] from ``state``; raises NewtonFailure if Newton fails."""
+        return self._step_to(problem, state, state.t + float(h))
+
+    def _step_to(self, problem, state, t1):
+        h = t1 - state.t
+        if not (np.isfinite(h) and h > 0.0):
+            raise ValueError(f"step size h must be > 0 s, got {h!r}")
+        n, m = int(problem.n_coords), int(problem.n_constraints)
+        am, af, beta, gamma = self.alpha_m, self.alpha_f, self.beta, self.gamma
+        bh2 = beta * h * h
+        s = bh2 if self.scaled else 1.0
+        info = StepInfo()
+        cnt = self._counters
+
+        M = _as_sparse(problem.mass(t1), (n, n))
+        # affine maps q_{n+1} -> acc_{n+1}, v_{n+1}, a_{n+1} (Arnold-Bruls update formulas)
+        q_base = state.q + h * state.v + h * h * (0.5 - beta) * state.acc
+        v_base = state.v + h * (1.0 - gamma) * state.acc
+        a_base = (am * state.acc - af * state.a) / (1.0 - af)
+        a_coef = (1.0 - am) / (1.0 - af)
+        # predictor: a_{n+1} = a_n
+        acc1 = (state.a - am * state.acc) / (1.0 - am)
+        q = q_base + bh2 * acc1
+        lam = state.lam.copy()
+
+        key = (id(problem), n, m)
+        fac = None
+        built_at = -1               # iteration at which the current matrix was evaluated (-1: previous step)
+        if self.modified_newton and self._cache is not None:
+            ckey, cfac, ch = self._cache
+            if ckey == key and abs(ch - h) <= H_RELATIVE_MATCH * h:
+                fac = cfac
+        dq_prev = None
+        theta = np.nan
+        eta = 1.0
+        inc = np.inf
+        for k in range(self.max_iterations + 1):
+            t_a = time.perf_counter()
+            acc1 = (q - q_base) / bh2
+            v = v_base + h * gamma * acc1
+            a = a_base + a_coef * acc1
+            f, _, _ = problem.forces(q, v, t1, False)
+            Phi, Phi_q, _ = problem.constraints(q, t1)
+            f = np.asarray(f, float).reshape(n)
+            Phi = np.asarray(Phi, float).reshape(m)
+            Ma = M @ a
+            cf = (Phi_q.T @ lam) if m else np.zeros(n)
+            r = Ma + f + cf
+            R = np.concatenate([s * r, Phi])
+            cnt["time_residual"] += time.perf_counter() - t_a
+            if not np.all(np.isfinite(R)):
+                info.reason = "non-finite residual"
+                break
+            qscale = 1.0 + np.max(np.abs(q))
+            phi_norm = np.max(np.abs(Phi), initial=0.0)
+            if fac is not None:
+                # residual relative to the force level, with the round-off floor of a = beta'(q - q_base)
+                F = (np.max(np.abs(Ma), initial=0.0) + np.max(np.abs(f), initial=0.0)
+                     + np.max(np.abs(cf), initial=0.0))
+                floor = ROUNDOFF_FACTOR * EPS * qscale / bh2 * fac.diag_scaled
+                res = np.max(np.abs(r) / (self.tol * F + floor), initial=0.0)
+                info.residual_norm = res
+                info.force_residual = np.max(np.abs(r), initial=0.0) / F if F > 0.0 else 0.0
+                info.constraint_norm = phi_norm
+                if k > 0 and inc <= self.tol and res <= 1.0 and phi_norm <= self.tol * qscale:
+                    info.converged = True
+                    info.iterations = k
+                    break
+            if k == self.max_iterations:
+                info.reason = (f"no convergence in {k} iterations (increment {inc:.2e}, residual "
+                               f"{info.residual_norm:.2e}, |Phi| {phi_norm:.2e}, contraction {theta:.2f})")
+                break
+            try:
+                if fac is None or not self.modified_newton:
+                    fac = self._build(problem, q, v, lam, t1, h, M, key)
+                    built_at = k
+                    info.factorizations += 1
+                t_b = time.perf_counter()
+                dx = -fac.solve(R)
+                cnt["time_solve"] += time.perf_counter() - t_b
+                dq = dx[:n]
+                dnorm = np.max(np.abs(dq), initial=0.0)
+                if dq_prev is not None:
+                    theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
+                    if theta > self.theta_refresh and built_at != k:
+                        # reused matrix contracts too slowly: re-evaluate at the current iterate and redo the solve
+                        fac = self._build(problem, q, v, lam, t1, h, M, key)
+                        built_at = k
+                        info.factorizations += 1
+                        t_b = time.perf_counter()
+                        dx = -fac.solve(R)
+                        cnt["time_solve"] += time.perf_counter() - t_b
+                        dq = dx[:n]
+                        dnorm = np.max(np.abs(dq), initial=0.0)
+                        theta = np.nan
+                    if theta > THETA_DIVERGE:
+                        info.reason = f"Newton diverges (contraction {theta:.2f})"
+                        break
+            except NewtonFailure as exc:
+                info.reason = exc.reason or str(exc)
+                break
+            if np.isfinite(theta) and theta < 1.0:
+                eta = theta / (1.0 - theta)
+            elif np.isfinite(theta):
+                eta = np.inf          # not contracting yet: do not trust a small increment
+            else:
+                eta = 1.0
+            inc = eta * dnorm / qscale
+            info.increment_norm = inc
+            info.contraction = theta
+            dq_prev = dnorm
+            q = q + dq
+            lam = lam + dx[n:] / s
+        if not info.converged:
+            self._cache = None
+            info.iterations = k
+            raise NewtonFailure(f"generalized-alpha step t={state.t:.9g} s -> {t1:.9g} s (h={h:.3g} s) failed: "
+                                f"{info.reason}", t=state.t, h=h, reason=info.reason, info=info)
+        if info.iterations > REFRESH_AFTER_ITERATIONS:
+            self._cache = None        # slow convergence: start the next step with a fresh matrix
+        return AlphaState(float(t1), q, v, a, acc1, lam), info
+
+    # ------------------------------------------------------------------------------------------------------------
+    def advance(self, problem, state: AlphaState, t_end, h, *, h_min=None) -> tuple[AlphaState, AdvanceStats]:
+        """Integrate from state.t to exactly t_end with steps <= h; halve on Newton failure.
+
+        Parameters
+        ----------
+        problem : DAEProblem
+        state : AlphaState
+            Accepted state at the start [s, ...].
+        t_end : float
+            End time [s], >= state.t.  The last step lands on it exactly; a remainder between h and 2h is split
+            into two equal steps instead of leaving a tiny last step.
+        h : float
+            Nominal (maximum) step size [s].
+        h_min : float, optional
+            Smallest step tried after repeated halving [s]; default h * DEFAULT_MIN_STEP_FRACTION.
+
+        Returns
+        -------
+        (AlphaState, AdvanceStats)
+
+        Raises
+        ------
+        NewtonFailure
+            when a step fails at h_min (message gives t and the reason).
+        """
+        h = float(h)
+        t_end = float(t_end)
+        if not (np.isfinite(h) and h > 0.0):
+            raise ValueError(f"step size h must be > 0 s, got {h!r}")
+        if h_min is None:
+            h_min = h * DEFAULT_MIN_STEP_FRACTION
+        h_min = float(h_min)
+        if not (np.isfinite(h_min) and 0.0 < h_min <= h):
+            raise ValueError(f"h_min must be in (0, h], got {h_min!r}")
+        if not np.isfinite(t_end) or t_end < state.t - STEP_SLACK * h:
+            raise ValueError(f"t_end={t_end!r} is before the state time {state.t!r}")
+        stats = AdvanceStats()
+        c0 = dict(self._counters)
+        t_start = time.perf_counter()
+        h_cur = h
+        while state.t < t_end:
+            remaining = t_end - state.t
+            if remaining <= h_cur * (1.0 + STEP_SLACK):
+                t_next = t_end
+            elif remaining < 2.0 * h_cur:
+                t_next = state.t + 0.5 * remaining
+            else:
+                t_next = state.t + h_cur
+            h_try = t_next - state.t
+            try:
+                new_state, info = self._step_to(problem, state, t_next)
+            except NewtonFailure as exc:
+                stats.rejected += 1
+                stats.failures.append((state.t, h_try, exc.reason))
+                if exc.info is not None:
+                    stats.newton_iterations += exc.info.iterations
+                if 0.5 * h_try < h_min * (1.0 - STEP_SLACK):
+                    self._fill(stats, c0, t_start)
+                    raise NewtonFailure(f"generalized-alpha gave up at t={state.t:.9g} s: step h={h_try:.3g} s "
+                                        f"failed and h_min={h_min:.3g} s is reached; last reason: {exc.reason}",
+                                        t=state.t, h=h_try, reason=exc.reason, info=exc.info) from exc
+                h_cur = 0.5 * h_try
+                continue
+            state = new_state
+            stats.steps += 1
+            stats.newton_iterations += info.iterations
+            stats.max_constraint_norm = max(stats.max_constraint_norm, info.constraint_norm)
+            stats.min_step = min(stats.min_step, h_try)
+            h_cur = min(h, 2.0 * h_cur)
+        self._fill(stats, c0, t_start)
+        return state, stats
+
+    def _fill(self, stats, c0, t_start):
+        """Copy the timing counters accumulated since c0 into stats."""
+        for key in ("time_residual", "time_jacobian", "time_factorization", "time_solve"):
+            setattr(stats, key, self._counters[key] - c0[key])
+        stats.factorizations = self._counters["factorizations"] - c0["factorizations"]
+        stats.time_total = time.perf_counter() - t_start
+
+
+__all__ = ["AlphaState", "StepInfo", "AdvanceStats", "NewtonFailure", "GeneralizedAlpha", "DAEProblem"]

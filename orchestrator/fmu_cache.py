@@ -1,0 +1,136 @@
+"""Build-on-demand cache of the project's FMUs, and a cache of unpacked FMUs.
+
+Layout under the cache root (``$BOOMSIM_CACHE``, else ``~/.cache/boomsim``)::
+
+    fmus/<source hash>/n<elements>/BoomStructure.fmu ...   built by build_fmus.build_all
+    unpacked/<sha256 of the .fmu>/                         what fmpy loads (binaries/, resources/)
+
+A user never builds by hand: `built_fmus` builds what is missing for the scene's element count and the
+current kernel sources.  Concurrent runs cannot corrupt either cache: every build or unpack happens in a
+private temporary folder inside the cache root and is published by one atomic ``os.replace``/``os.rename``
+(same file system), so a reader sees either nothing or a complete file.
+
+Unpacked folders are content-addressed and never deleted by a run: the FMUs are Python modules
+imported into this process (pythonfmu), and a module must not lose its folder while it is loaded.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import os
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+from .errors import InputError
+
+BUILT_FMUS = ("BoomStructure", "BoomThermal", "BoomThermalQuasiSteady", "BoomThermalPrescribed")
+HASH_CHUNK = 1 << 20  # bytes read at a time when hashing an FMU
+HASH_PREFIX = 16      # hex digits of the source hash in folder names (64 bits: no practical collisions)
+
+
+def cache_root() -> Path:
+    """The cache folder: ``$BOOMSIM_CACHE`` or ``~/.cache/boomsim``."""
+    env = os.environ.get("BOOMSIM_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "boomsim"
+
+
+def load_build_module():
+    """Import the project's ``build_fmus`` module (next to the orchestrator package, else on sys.path).
+
+    Raises
+    ------
+    InputError
+        No ``build_fmus.py`` is found, or it lacks ``build_all``/``source_hash``.
+    """
+    sibling = Path(__file__).resolve().parents[1] / "build_fmus.py"
+    module = sys.modules.get("build_fmus")
+    if module is None and sibling.is_file():
+        spec = importlib.util.spec_from_file_location("build_fmus", sibling)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["build_fmus"] = module
+        try:
+            spec.loader.exec_module(module)
+        except Exception:
+            del sys.modules["build_fmus"]
+            raise
+    if module is None:
+        try:
+            module = importlib.import_module("build_fmus")
+        except ImportError:
+            raise InputError("cannot build the FMUs: build_fmus.py not found next to the orchestrator "
+                             "package (set boom.fmu / heating.fmu to ready-made FMUs instead)") from None
+    for attr in ("build_all", "source_hash"):
+        if not hasattr(module, attr):
+            raise InputError(f"cannot build the FMUs: {module.__file__} has no {attr}()")
+    return module
+
+
+def built_fmus(names, elements: int, root: Path | None = None) -> dict[str, Path]:
+    """Paths of the named project FMUs for ``elements`` beam elements, building the missing ones.
+
+    Parameters
+    ----------
+    names : iterable of str
+        Among `BUILT_FMUS`.
+    elements : int
+        Number of beam elements n (the FMUs are built for a fixed n).
+    root : Path, optional
+        Cache root (default `cache_root()`).
+
+    Returns
+    -------
+    dict
+        name -> path of the cached ``.fmu``.
+    """
+    names = list(dict.fromkeys(names))
+    unknown = [n for n in names if n not in BUILT_FMUS]
+    if unknown:
+        raise InputError(f"heating.fmu: unknown built FMU '{unknown[0]}' (known: {', '.join(BUILT_FMUS)})")
+    build = load_build_module()
+    root = Path(root) if root is not None else cache_root()
+    folder = root / "fmus" / str(build.source_hash())[:HASH_PREFIX] / f"n{int(elements)}"
+    missing = [n for n in names if not (folder / f"{n}.fmu").is_file()]
+    if missing:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix=".build-", dir=root) as tmp:
+            made = build.build_all(elements=int(elements), out_dir=Path(tmp), only=missing)
+            for n in missing:
+                if n not in made:
+                    raise InputError(f"build_fmus.build_all did not build {n} (got {sorted(made)})")
+                os.replace(made[n], folder / f"{n}.fmu")
+    return {n: folder / f"{n}.fmu" for n in names}
+
+
+def file_digest(path: Path) -> str:
+    """sha256 of a file, hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(HASH_CHUNK), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def unpacked(fmu: Path, root: Path | None = None) -> Path:
+    """Folder holding the unzipped FMU (content-addressed; unpacked once, atomically)."""
+    root = Path(root) if root is not None else cache_root()
+    target = root / "unpacked" / file_digest(fmu)[:32]
+    if target.is_dir():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".unpack-", dir=target.parent))
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            z.extractall(tmp)
+        try:
+            os.rename(tmp, target)
+        except OSError:
+            if not target.is_dir():   # a concurrent run published it first: use theirs
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return target

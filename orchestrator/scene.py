@@ -1,0 +1,510 @@
+"""Scenes: the TOML description of one simulation case, validated once, then read-only.
+
+A scene file has the sections of `SCHEMA` (``[run]``, ``[effects]``, ``[boom]``, ``[deployment]``, ``[hub]``,
+``[heating]``, ``[solver]``); every key is optional and defaults to the paper's value (Shen, Li, Liu, Hu,
+Table 1 and section 4: the default scene is the free, 3 rpm spacecraft deploying its boom to 7.5 m under
+beta = 80 deg sunlight, coupled heating, i.e. Fig. 7b).  `load_scene` is the only reader of TOML.
+
+FMU parameters carry the scene key as their name (``boom.tip_mass``), so `Scene.start_values` is a
+name match against the modelDescriptions; the unit conversion of the two non-SI keys
+(``hub.spin_rate_rpm``, ``heating.incidence_deg``) belongs to the FMUs, which declare them with these
+names, and `Scene.spin_rate` / `Scene.incidence` give the SI values to the orchestrator.
+
+Keys the master consumes itself (never sent to an FMU): ``run.*``, ``boom.elements`` (selects the FMU
+build; also sent if an FMU declares it), ``boom.fmu`` and ``heating.fmu`` (replacement FMUs).
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Callable, Iterable, Mapping, NamedTuple
+
+from .errors import InputError, SceneError
+
+COUPLING_SCHEMES = ("jacobi", "gauss-seidel", "iterative")
+HUB_MODES = ("clamped", "free", "spin-driven")
+HEATING_MODES = ("off", "coupled", "one-way", "prescribed")
+SECTION_SHAPES = ("tube", "rectangle")
+
+# Relative slack when checking that run.output_step is a whole number of communication steps:
+# both come from decimal TOML literals, so their ratio is integral up to rounding of the last bit.
+STEP_RATIO_RTOL = 1e-9
+
+
+class Key(NamedTuple):
+    """One scene key: Python type, default, admissibility check, the rule in words, unit, meaning."""
+
+    type: type
+    default: Any
+    check: Callable[[Any], bool] | None
+    rule: str
+    unit: str
+    doc: str
+
+
+def _pos(v):
+    return math.isfinite(v) and v > 0.0
+
+
+def _nonneg(v):
+    return math.isfinite(v) and v >= 0.0
+
+
+def _finite(v):
+    return math.isfinite(v)
+
+
+def _between(lo, hi, lo_open=False, hi_open=False):
+    def check(v):
+        if not math.isfinite(v):
+            return False
+        ok_lo = v > lo if lo_open else v >= lo
+        ok_hi = v < hi if hi_open else v <= hi
+        return ok_lo and ok_hi
+    return check
+
+
+def _choice(options):
+    def check(v):
+        return v in options
+    check.options = options
+    return check
+
+
+def _K(type_, default, check, rule, unit, doc):
+    return Key(type_, default, check, rule, unit, doc)
+
+
+# Section -> key -> Key.  Defaults: Table 1 and section 4 of the paper unless stated.
+SCHEMA: dict[str, dict[str, Key]] = {
+    "run": {
+        "end_time": _K(float, 100.0, _pos, "> 0", "s", "simulated time span (section 4: 0-100 s)"),
+        "communication_step": _K(float, 0.01, _pos, "> 0", "s", "co-simulation macro step"),
+        "coupling": _K(str, "gauss-seidel", _choice(COUPLING_SCHEMES), "", "",
+                       "coupling scheme: jacobi | gauss-seidel (thermal, then structure) | iterative"),
+        "coupling_tolerance": _K(float, 1e-6, _pos, "> 0", "K",
+                                 "iterative coupling: stop when the exchanged temperatures change less"),
+        "coupling_max_iterations": _K(int, 10, lambda v: v >= 1, ">= 1", "",
+                                      "iterative coupling: structural passes per step at most"),
+        "output_step": _K(float, 0.0, _nonneg, ">= 0", "s",
+                          "recording interval, a multiple of communication_step (0: every step)"),
+    },
+    "effects": {
+        "deployment": _K(bool, True, None, "", "", "deploy the boom (false: fixed at boom.initial_length)"),
+        "hub": _K(str, "free", _choice(HUB_MODES), "", "", "hub model: clamped | free | spin-driven"),
+        "heating": _K(str, "coupled", _choice(HEATING_MODES), "", "",
+                      "solar heating: off | coupled | one-way | prescribed"),
+    },
+    "boom": {
+        "elements": _K(int, 10, lambda v: v >= 1, ">= 1", "", "number of beam elements n (selects the FMU build)"),
+        "initial_length": _K(float, 0.1, _pos, "> 0", "m", "boom length at t = 0"),
+        "tip_mass": _K(float, 1.5, _nonneg, ">= 0", "kg", "tip mass"),
+        "initial_tip_deflection": _K(float, 0.001, _finite, "finite", "m", "initial tip z-deflection"),
+        "section": _K(str, "tube", _choice(SECTION_SHAPES), "", "", "cross-section: tube | rectangle"),
+        "radius": _K(float, 9.53e-3, _pos, "> 0", "m", "tube mid-wall radius R (Table 1)"),
+        "thickness": _K(float, 2.03e-4, _pos, "> 0", "m", "tube wall thickness h (Table 1)"),
+        # Rectangle defaults: the section-3 validation beam, A = 1.4661e-3 m2 and I = 1.1073e-8 m4
+        # give height = sqrt(12 I / A) = 9.520e-3 m (bending direction z) and width = A / height = 0.15400 m.
+        "width": _K(float, 0.154, _pos, "> 0", "m", "rectangle extent along y"),
+        "height": _K(float, 9.52e-3, _pos, "> 0", "m", "rectangle extent along z (bending plane x-z)"),
+        "youngs_modulus": _K(float, 152.18e9, _pos, "> 0", "Pa", "Young's modulus E"),
+        "poisson_ratio": _K(float, 0.3, _between(-1.0, 0.5, True, True), "in (-1, 0.5)", "", "Poisson ratio"),
+        "density": _K(float, 8026.0, _pos, "> 0", "kg/m3", "mass density rho"),
+        "specific_heat": _K(float, 502.0, _pos, "> 0", "J/(kg K)", "specific heat c"),
+        "conductivity_axial": _K(float, 16.6, _nonneg, ">= 0", "W/(m K)", "axial conductivity k_x"),
+        "conductivity_circumferential": _K(float, 16.6, _nonneg, ">= 0", "W/(m K)",
+                                           "circumferential conductivity k_phi"),
+        "absorptivity": _K(float, 0.5, _between(0.0, 1.0), "in [0, 1]", "", "solar absorptivity alpha_s"),
+        "emissivity": _K(float, 0.13, _between(0.0, 1.0), "in [0, 1]", "", "emissivity epsilon"),
+        "expansion_coefficient": _K(float, 1.69e-5, _finite, "finite", "1/K", "thermal expansion alpha_T"),
+        "fmu": _K(str, "", None, "", "", "replacement structural FMU (path); empty: the built BoomStructure"),
+    },
+    "deployment": {
+        "acceleration": _K(float, 0.1, _nonneg, ">= 0", "m/s2", "ramp acceleration (Fig. 5; 0: speed from t = 0)"),
+        "speed": _K(float, 0.2, _finite, "finite", "m/s", "cruise speed (negative retracts)"),
+        "final_length": _K(float, 7.5, _pos, "> 0", "m", "length at which deployment stops"),
+    },
+    "hub": {
+        "mass": _K(float, 500.0, _pos, "> 0", "kg", "hub mass"),
+        "radius": _K(float, 1.5, _nonneg, ">= 0", "m", "hub radius (boom root on its surface)"),
+        "height": _K(float, 2.0, _pos, "> 0", "m", "hub height L-bar"),
+        "spin_rate_rpm": _K(float, 3.0, _finite, "finite", "rpm", "initial (free) or driven spin rate"),
+    },
+    "heating": {
+        "solar_flux": _K(float, 1350.0, _nonneg, ">= 0", "W/m2", "solar flux S0"),
+        "incidence_deg": _K(float, 80.0, _between(-180.0, 180.0), "in [-180, 180]", "deg",
+                            "solar incidence beta (signed; see the thermal FMU)"),
+        "initial_temperature": _K(float, 290.0, _pos, "> 0", "K", "initial boom temperature"),
+        "root_temperature": _K(float, 290.0, _pos, "> 0", "K", "fixed temperature at the hub joint"),
+        "prescribed_T0": _K(float, 290.0, _pos, "> 0", "K", "prescribed heating: average temperature"),
+        "prescribed_T1": _K(float, 0.0, _finite, "finite", "K", "prescribed heating: perturbation T1"),
+        "fmu": _K(str, "", None, "", "",
+                  "replacement thermal FMU: a path, or the name of a built one (BoomThermalQuasiSteady)"),
+        "sun_on_time": _K(float, 0.0, _nonneg, ">= 0", "s", "time the sunlight switches on"),
+    },
+    "solver": {
+        "time_step": _K(float, 0.01, _pos, "> 0", "s", "structural generalized-alpha step (at most)"),
+        "spectral_radius": _K(float, 0.8, _between(0.0, 1.0), "in [0, 1]", "",
+                              "generalized-alpha rho_infinity"),
+        "newton_tolerance": _K(float, 1e-10, _pos, "> 0", "", "Newton tolerance (scaled increment)"),
+        "max_newton_iterations": _K(int, 15, lambda v: v >= 1, ">= 1", "", "Newton iterations at most"),
+        "thermal_theta": _K(float, 1.4, lambda v: math.isfinite(v) and v >= 1.0, ">= 1", "", "Wilson theta"),
+        "thermal_max_step": _K(float, 0.01, _pos, "> 0", "s", "thermal step (at most)"),
+        "thermal_tolerance": _K(float, 1e-10, _pos, "> 0", "", "thermal Newton tolerance"),
+    },
+}
+
+ALL_KEYS: tuple[str, ...] = tuple(f"{s}.{k}" for s, keys in SCHEMA.items() for k in keys)
+
+# Keys the master consumes.  boom.elements is also sent to an FMU that declares it as a parameter.
+MASTER_KEYS = frozenset({f"run.{k}" for k in SCHEMA["run"]} | {"boom.elements", "boom.fmu", "heating.fmu"})
+# Keys that name files: relative paths are resolved against the scene file's folder (TOML) or the
+# current directory (overrides), once, at load time.
+PATH_KEYS = ("boom.fmu", "heating.fmu")
+TYPE_NAMES = {float: "a float", int: "an integer", bool: "a boolean", str: "a string"}
+
+
+def _typename(value) -> str:
+    if isinstance(value, dict):
+        return "table"
+    if isinstance(value, list):
+        return "array"
+    return type(value).__name__
+
+
+def _did_you_mean(word: str, candidates: Iterable[str]) -> str:
+    match = difflib.get_close_matches(word, list(candidates), n=1, cutoff=0.6)
+    return f"; did you mean '{match[0]}'?" if match else ""
+
+
+def _suggest_key(section: str, key: str) -> str:
+    """Did-you-mean for an unknown key: first within its section, then the same key elsewhere."""
+    hint = _did_you_mean(key, SCHEMA[section])
+    if hint:
+        return hint.replace("'", f"'{section}.", 1)
+    elsewhere = [f"{s}.{key}" for s in SCHEMA if key in SCHEMA[s]]
+    if elsewhere:
+        return f"; did you mean '{elsewhere[0]}'?"
+    return _did_you_mean(f"{section}.{key}", ALL_KEYS)
+
+
+def _coerce(name: str, value: Any) -> Any:
+    """Check the type of one value against the schema; ints are accepted for floats."""
+    spec = SCHEMA[name.split(".")[0]][name.split(".")[1]]
+    expected = spec.type
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    ok = isinstance(value, expected) and not (expected is not bool and isinstance(value, bool))
+    if expected is float and isinstance(value, int) and not isinstance(value, bool):
+        value, ok = float(value), True
+    if not ok:
+        raise SceneError(f"{name}: expected {TYPE_NAMES[expected]}{unit}, got {value!r} ({_typename(value)})")
+    return value
+
+
+def _check_value(name: str, value: Any) -> None:
+    section, key = name.split(".")
+    spec = SCHEMA[section][key]
+    if spec.check is None or spec.check(value):
+        return
+    options = getattr(spec.check, "options", None)
+    if options is not None:
+        choices = ", ".join(f'"{o}"' for o in options)
+        raise SceneError(f'{name} must be one of {choices}, got "{value}"{_did_you_mean(value, options)}')
+    unit = f" {spec.unit}" if spec.unit and spec.rule.startswith(("<", ">")) else ""
+    raise SceneError(f"{name} must be {spec.rule}{unit}, got {value!r}")
+
+
+def _resolve_path(value: str, base: Path) -> str:
+    """Absolute path for a file-naming key; a bare name without suffix (a built FMU's name) stays as is."""
+    if not value or ("/" not in value and os.sep not in value and not value.endswith(".fmu")):
+        return value
+    p = Path(value).expanduser()
+    return str(p if p.is_absolute() else (base / p).resolve())
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Split ``section.key=value``; the value is read as a TOML literal, else taken as a bare string."""
+    name, sep, raw = text.partition("=")
+    name = name.strip()
+    if not sep or "." not in name:
+        raise SceneError(f"override {text!r}: expected section.key=value (e.g. boom.tip_mass=1.5)")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw          # lets `--set effects.hub=free` work without shell-quoted TOML quotes
+    return name, value
+
+
+def _locate(name: str, where: str) -> tuple[str, str]:
+    """Split and check a dotted key; unknown section or key raises with a did-you-mean."""
+    section, _, key = name.partition(".")
+    if section not in SCHEMA:
+        hint = _did_you_mean(section, SCHEMA)
+        if not hint and key:
+            owners = [s for s in SCHEMA if key in SCHEMA[s]]
+            hint = f"; did you mean '{owners[0]}.{key}'?" if owners else ""
+        raise SceneError(f"unknown section '{section}' in {where}{hint}")
+    if key not in SCHEMA[section]:
+        raise SceneError(f"unknown key '{section}.{key}' in {where}{_suggest_key(section, key)}")
+    return section, key
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A validated scene: every key of `SCHEMA`, defaults filled in.  Read-only.
+
+    Attributes
+    ----------
+    name : str
+        Scene name (the TOML file's stem); the default output folder is ``results/<name>``.
+    values : Mapping[str, Any]
+        ``"section.key" -> value`` for every schema key (SI units except the ``_rpm``/``_deg`` keys).
+    explicit : frozenset[str]
+        The keys set by the file or an override (the rest are defaults).
+    source : str or None
+        Path of the TOML file.
+    """
+
+    name: str
+    values: Mapping[str, Any]
+    explicit: frozenset = field(default_factory=frozenset)
+    source: str | None = None
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self.values:
+            _locate(name, "scene")          # raises, with a did-you-mean
+        return self.values[name]
+
+    @property
+    def spin_rate(self) -> float:
+        """Spin rate [rad/s] from ``hub.spin_rate_rpm``."""
+        return self.values["hub.spin_rate_rpm"] * 2.0 * math.pi / 60.0
+
+    @property
+    def incidence(self) -> float:
+        """Solar incidence angle beta [rad] from ``heating.incidence_deg``."""
+        return math.radians(self.values["heating.incidence_deg"])
+
+    def sections(self) -> dict[str, dict[str, Any]]:
+        """The values as nested ``{section: {key: value}}`` (for run.json and TOML round trips)."""
+        out: dict[str, dict[str, Any]] = {s: {} for s in SCHEMA}
+        for name, value in self.values.items():
+            s, k = name.split(".")
+            out[s][k] = value
+        return out
+
+    def with_overrides(self, overrides: Iterable[str | tuple[str, Any]]) -> "Scene":
+        """A new scene with ``section.key=value`` strings or ``(name, value)`` pairs applied."""
+        raw = {}
+        for item in overrides:
+            name, value = parse_override(item) if isinstance(item, str) else item
+            _locate(name, "override")
+            if name in PATH_KEYS and isinstance(value, str):
+                value = _resolve_path(value, Path.cwd())
+            raw[name] = value
+        merged = dict(self.values)
+        for name, value in raw.items():
+            merged[name] = _coerce(name, value)
+        return _validated(self.name, merged, self.explicit | frozenset(raw), self.source)
+
+    def dormant_keys(self) -> frozenset[str]:
+        """Keys whose effect is switched off (no error if no FMU takes them): heating.* when heating is off,
+        deployment.* without deployment, the other section shape's dimensions."""
+        dormant = set()
+        if self.values["effects.heating"] == "off":
+            dormant |= {f"heating.{k}" for k in SCHEMA["heating"]}
+        if self.values["effects.heating"] != "prescribed":
+            dormant |= {"heating.prescribed_T0", "heating.prescribed_T1"}
+        if not self.values["effects.deployment"]:
+            dormant |= {f"deployment.{k}" for k in SCHEMA["deployment"]}
+        if self.values["boom.section"] == "tube":
+            dormant |= {"boom.width", "boom.height"}
+        else:
+            dormant |= {"boom.radius", "boom.thickness"}
+        return frozenset(dormant)
+
+    def start_values(self, model_descriptions: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+        """Start values per FMU role, keyed by FMU variable name (= scene key).
+
+        Parameters
+        ----------
+        model_descriptions : mapping role -> fmpy ModelDescription, optional
+            The loaded FMUs (``"structural"``, optionally ``"thermal"``).  A key goes to every FMU that
+            declares a settable variable of that name; values are converted to the declared type
+            (Real, Integer, Boolean, String).  Without it, every non-master key is returned for both
+            roles (the candidates).
+
+        Returns
+        -------
+        dict
+            ``{"structural": {...}, "thermal": {...}}``; a role not loaded maps to ``{}``.
+
+        Raises
+        ------
+        InterfaceError
+            A scene value does not fit the FMU variable's type, or a constant FMU variable differs.
+        SceneError
+            An explicitly set key is taken by no loaded FMU and not used by the master (unless its
+            effect is off, see `dormant_keys`).
+        """
+        from .errors import InterfaceError
+
+        candidates = {n: v for n, v in self.values.items() if n not in MASTER_KEYS or n == "boom.elements"}
+        if model_descriptions is None:
+            plain = {n: v for n, v in candidates.items() if n != "boom.elements"}
+            return {"structural": dict(plain), "thermal": dict(plain)}
+        out: dict[str, dict[str, Any]] = {"structural": {}, "thermal": {}}
+        taken = set()
+        for role, md in model_descriptions.items():
+            by_name = {v.name: v for v in md.modelVariables}
+            for name, value in candidates.items():
+                var = by_name.get(name)
+                if var is None or var.causality not in ("parameter", "calculatedParameter", "input"):
+                    continue
+                if var.variability == "constant" or var.causality == "calculatedParameter":
+                    # not settable: accept it only if the FMU was built with the scene's value
+                    if _as_start(var) is not None and _as_start(var) != value:
+                        raise InterfaceError(
+                            f"{name} = {value!r} but the {role} FMU {md.modelName} fixes it to "
+                            f"{var.start} (rebuild it, or change {name})")
+                    taken.add(name)
+                    continue
+                out[role][name] = _convert(name, value, var, role, md.modelName)
+                taken.add(name)
+        dormant = self.dormant_keys()
+        unused = sorted(n for n in self.explicit if n not in taken and n not in MASTER_KEYS and n not in dormant)
+        if unused:
+            roles = ", ".join(f"{r} ({md.modelName})" for r, md in model_descriptions.items())
+            more = f" (and {len(unused) - 1} more)" if len(unused) > 1 else ""
+            raise SceneError(f"{unused[0]}: no loaded FMU takes this key [{roles}]{more}")
+        return out
+
+    def ignored_keys(self, model_descriptions: Mapping[str, Any]) -> list[str]:
+        """Explicit keys no FMU took because their effect is off (reported in run.json)."""
+        names = {v.name for md in model_descriptions.values() for v in md.modelVariables}
+        return sorted(n for n in self.explicit & self.dormant_keys() if n not in names)
+
+
+def _as_start(var):
+    """The declared start value of a modelDescription variable, as a Python value (None if absent)."""
+    if var.start is None:
+        return None
+    s = var.start
+    try:
+        if var.type == "Real":
+            return float(s)
+        if var.type in ("Integer", "Enumeration"):
+            return int(s)
+        if var.type == "Boolean":
+            return s in (True, "true", "1", 1)
+    except (TypeError, ValueError):
+        return None
+    return s
+
+
+def _convert(name: str, value: Any, var, role: str, model: str) -> Any:
+    """Convert one scene value to the FMU variable's declared type, or fail naming both."""
+    from .errors import InterfaceError
+
+    t = var.type
+    if t == "Real" and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if t == "Integer" and isinstance(value, int) and not isinstance(value, bool):
+        return int(value)
+    if t == "Boolean" and isinstance(value, bool):
+        return value
+    if t == "String" and isinstance(value, str):
+        return value
+    raise InterfaceError(
+        f"{name}: the scene gives {value!r} ({_typename(value)}) but the {role} FMU {model} declares "
+        f"it {t}")
+
+
+def _validated(name: str, values: dict[str, Any], explicit: frozenset, source: str | None) -> Scene:
+    for key, value in values.items():
+        _check_value(key, value)
+    v = values
+    if v["run.communication_step"] > v["run.end_time"]:
+        raise SceneError(f"run.communication_step must be <= run.end_time = {v['run.end_time']} s, "
+                         f"got {v['run.communication_step']!r}")
+    out_step = v["run.output_step"]
+    if out_step > 0.0:
+        ratio = out_step / v["run.communication_step"]
+        if ratio < 1.0 - STEP_RATIO_RTOL or abs(ratio - round(ratio)) > STEP_RATIO_RTOL * ratio:
+            raise SceneError(f"run.output_step must be a whole multiple of run.communication_step = "
+                             f"{v['run.communication_step']} s, got {out_step!r}")
+    if v["boom.section"] == "tube" and v["boom.thickness"] > 2.0 * v["boom.radius"]:
+        raise SceneError(f"boom.thickness must be <= 2 * boom.radius = {2.0 * v['boom.radius']} m, "
+                         f"got {v['boom.thickness']!r}")
+    if v["effects.deployment"]:
+        travel = v["deployment.final_length"] - v["boom.initial_length"]
+        speed = v["deployment.speed"]
+        if speed != 0.0 and travel != 0.0 and math.copysign(1.0, travel) != math.copysign(1.0, speed):
+            raise SceneError(f"deployment.final_length = {v['deployment.final_length']} m cannot be reached "
+                             f"from boom.initial_length = {v['boom.initial_length']} m with deployment.speed "
+                             f"= {speed} m/s")
+    return Scene(name=name, values=MappingProxyType(dict(values)), explicit=frozenset(explicit), source=source)
+
+
+def default_scene(name: str = "default") -> Scene:
+    """The scene with every key at its default (the paper's section 4, Fig. 7b case)."""
+    values = {f"{s}.{k}": spec.default for s, keys in SCHEMA.items() for k, spec in keys.items()}
+    return _validated(name, values, frozenset(), None)
+
+
+def load_scene(path: str | os.PathLike, overrides: Iterable[str | tuple[str, Any]] = ()) -> Scene:
+    """Read, check and complete a scene file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The TOML file.
+    overrides : iterable of str or (name, value)
+        ``"section.key=value"`` strings (as ``boomsim run --set``), applied after the file.
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SceneError
+        Unknown section or key (with a did-you-mean), wrong type (naming key, expected type and value),
+        or impossible value (naming the key).
+    InputError
+        The file is missing or not valid TOML.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read scene {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path.name}: not valid TOML ({exc})") from None
+    values = {f"{s}.{k}": spec.default for s, keys in SCHEMA.items() for k, spec in keys.items()}
+    explicit = set()
+    for section, table in data.items():
+        if not isinstance(table, dict):
+            owners = [s for s in SCHEMA if section in SCHEMA[s]]
+            hint = f"; did you mean '{owners[0]}.{section}'?" if owners else ""
+            raise SceneError(f"unknown top-level key '{section}' in {path.name}: keys belong in a "
+                             f"[section]{hint}")
+        for key, value in table.items():
+            name = f"{section}.{key}"
+            _locate(name, path.name)
+            value = _coerce(name, value)
+            if name in PATH_KEYS:
+                value = _resolve_path(value, path.parent.resolve())
+            values[name] = value
+            explicit.add(name)
+    scene = _validated(path.stem, values, frozenset(explicit), str(path.resolve()))
+    overrides = list(overrides)
+    return scene.with_overrides(overrides) if overrides else scene
