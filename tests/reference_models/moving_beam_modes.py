@@ -68,19 +68,27 @@ Galerkin with a time-varying basis (Stylianou-Tabarrok / Al-Bedoor-Khulief).  Wi
 The tip-mass contributions to ``C`` and ``K_v`` vanish because ``eta(1) = 0`` (the tip is a material point).
 The matrices are non-symmetric in general (pseudo damping / stiffness of the paper, Eqs. (17)-(19)).
 
-Basis.  ``"legendre"`` (default): ``phi_k'' = P_{k-1}(2 xi - 1)``, ``phi_k(0) = phi_k'(0) = 0``,
-``k = 1..n``: all polynomials of degree <= n + 1 that satisfy the clamp, which makes ``S`` diagonal, is well
-conditioned, contains the cubic initial shape exactly (n >= 2), and converges spectrally.  ``"eigen"``:
-clamped-free Euler-Bernoulli eigenfunctions of the current length (the classic choice; slower convergence
-because they all have ``phi''' (1) = 0``).  Quadrature: Gauss-Legendre, exact for the polynomial basis.
+Bases (all in ``xi``, so the basis moves with ``L(t)``; Gauss-Legendre quadrature, ``N_QUAD`` points):
+``"eigen"``: clamped-free Euler-Bernoulli eigenfunctions (the classic choice).  They satisfy both free-end
+conditions exactly, which suits the beam without a tip mass; the cubic initial shape is only projected
+(tip error 1e-4 at n = 6).  ``"hybrid"``: ``n - 1`` eigenfunctions plus the static tip-load cubic
+(orthogonalised): contains the initial shape exactly and can carry a tip shear force, needed with a tip
+mass (first tip-mass frequency exact to 1e-12 at n = 6 against 2e-5 for ``"eigen"``).  ``"legendre"``:
+``phi_k'' = P_{k-1}(2 xi - 1)``, all polynomials of degree <= n + 1 meeting the clamp; a third, independent
+set (slow here: its top Ritz modes are far too stiff).  ``"auto"`` picks ``"eigen"`` without and
+``"hybrid"`` with a tip mass.
 
 Initial conditions.  ``w(x, 0) = d (3 x^2 L0 - x^3) / (2 L0^3)`` (static tip-load shape, tip deflection d).
 ``initial_velocity = "spatial_rest"``: ``dw/dt = 0`` at fixed ``x``, i.e. ``Dw/Dt = v w0'`` (exactly
 representable).  ``"material_rest"``: ``Dw/Dt = 0`` as far as the clamp allows -- exact material rest is
 impossible, since ``w(0, t) = w'(0, t) = 0`` forces ``d(Dw/Dt)/dx (0) = v w''(0) != 0``; the velocity used
 is the one of minimum kinetic energy (``M a' = -rho A v C1 a``), i.e. the mass-weighted projection of
-``Dw/Dt = 0`` onto the admissible fields.  The in-plane field starts straight and spatially at rest
-(``u = 0``, ``a_y' = 0``; the two conventions coincide for ``u = 0``).
+``Dw/Dt = 0`` onto the admissible fields.  ``"grid_rest"``: ``a' = 0``, i.e. ``dw/dt = 0`` at fixed
+``xi = x / L`` -- what zero transverse nodal velocities mean on a uniformly stretching finite-element mesh
+(nodes at ``x_k = (k - 1) L / n``, paper Eq. (8)), up to the ANCF slope coordinates being physical slopes.
+The three differ by ``O(v w0' / (omega d)) ~ 0.6 %`` of the amplitude here, so a comparison at the 0.5 %
+level must use the same one.  The in-plane field starts straight and at rest (``u = 0``, ``a_y' = 0``; all
+conventions coincide for ``u = 0``).
 
 Energy identity (used by the tests).  With ``E = int [rho A (Dw/Dt)^2 + EI w''^2] / 2 dx + m (Dw/Dt)(L)^2 / 2``,
 (A2)-(A4) and Reynolds' transport theorem on ``[0, L(t)]`` give exactly::
@@ -91,7 +99,12 @@ Energy identity (used by the tests).  With ``E = int [rho A (Dw/Dt)^2 + EI w''^2
 
 so for ``P = 0`` the transverse energy of a deploying beam (v > 0) decreases and that of a retracting beam
 grows (Tabarrok, Leech, Kim 1974).  The Galerkin solution satisfies (A6) only up to its discretisation error,
-because ``Dw/Dt`` is not an admissible test function (``d(Dw/Dt)/dx (0) != 0``).
+because ``Dw/Dt`` is not an admissible test function (``d(Dw/Dt)/dx (0) != 0``) and because the free-end
+conditions hold only weakly for bases that do not satisfy them (``"hybrid"``, ``"legendre"``).
+
+Time integration.  (A5) is linear, ``z' = A(t) z``, with ``A`` drifting slowly through ``L(t)``.  Default:
+fourth-order Magnus (exponential) steps of ``MAGNUS_CFL`` over the highest Ritz frequency; ``solve_ivp``
+(DOP853, rtol 1e-10) is available and is the check (they agree to ~1e-9 of the amplitude, see the tests).
 """
 from __future__ import annotations
 
@@ -101,14 +114,15 @@ from typing import Callable, Union
 import numpy as np
 from numpy.polynomial.legendre import Legendre
 from scipy.integrate import solve_ivp
-from scipy.linalg import eig
+from scipy.linalg import eig, eigh
 from scipy.optimize import brentq
 
 N_QUAD = 96                # Gauss points on [0, 1]: exact for the polynomial basis, < 1e-14 for eigenfunctions
 RTOL = 1e-10               # solve_ivp relative tolerance (the brief asks for 1e-10)
-ATOL_FRACTION = 1e-10      # absolute tolerance as a fraction of the initial tip deflection (or of 1 mm)
-INITIAL_VELOCITIES = ("spatial_rest", "material_rest")
-BASES = ("legendre", "eigen")
+ATOL_FRACTION = 1e-10      # absolute tolerance per mode, as a fraction of the response scale
+MAGNUS_CFL = 1.0           # Magnus step x highest Ritz frequency; ~1e-9 relative tip error (see tests)
+INITIAL_VELOCITIES = ("spatial_rest", "material_rest", "grid_rest")
+BASES = ("hybrid", "eigen", "legendre")
 
 SpeedLike = Union[float, Callable[[float], tuple]]
 
@@ -145,7 +159,8 @@ class MovingBeamCase:
     tip_deflection0 : float
         Initial tip deflection in z of the static tip-load shape [m].
     initial_velocity : str
-        ``"spatial_rest"`` (dw/dt = 0 at fixed x) or ``"material_rest"`` (minimum-energy Dw/Dt ~ 0).
+        ``"spatial_rest"`` (dw/dt = 0 at fixed x), ``"material_rest"`` (minimum-energy Dw/Dt ~ 0) or
+        ``"grid_rest"`` (dw/dt = 0 at fixed x / L); see the module docstring.
     """
 
     length0: float
@@ -229,7 +244,7 @@ def _eigen_functions(beta: np.ndarray, xi: np.ndarray):
 class ModalBasis:
     """Shape functions phi_i(xi) on [0, 1] and the xi-integrals of Eq. (A5) (length independent)."""
 
-    def __init__(self, n_modes: int, kind: str = "legendre"):
+    def __init__(self, n_modes: int, kind: str = "eigen"):
         if kind not in BASES:
             raise ValueError(f"basis must be one of {BASES}, got {kind!r}")
         if int(n_modes) != n_modes or n_modes < 2:
@@ -247,10 +262,21 @@ class ModalBasis:
             d0 = [p.integ(2, lbnd=0.0) for p in polys]
             phi, dphi, d2phi = table(d0, xi), table(d1, xi), table(d2, xi)
             end0, end1, end2 = table(d0, ends), table(d1, ends), table(d2, ends)
-        else:
+        elif kind == "eigen":
             beta = clamped_free_roots(n)
             phi, dphi, d2phi = _eigen_functions(beta, xi)
             end0, end1, end2 = _eigen_functions(beta, ends)
+        else:
+            # n - 1 eigenfunctions plus the static tip-load cubic, orthogonalised against them (int phi^2 = 1)
+            beta = clamped_free_roots(n - 1)
+            x = np.concatenate([xi, ends])
+            f = list(_eigen_functions(beta, x))
+            cubic = [0.5 * (3.0 * x**2 - x**3), 0.5 * (6.0 * x - 3.0 * x**2), 0.5 * (6.0 - 6.0 * x)]
+            c = f[0][:-2].T @ (wq * cubic[0][:-2])     # <cubic, phi_k>, the phi_k being orthonormal
+            extra = [cu - fk @ c for cu, fk in zip(cubic, f)]
+            norm = np.sqrt(wq @ extra[0][:-2] ** 2)
+            f = [np.column_stack([fk, e / norm]) for fk, e in zip(f, extra)]
+            (phi, end0), (dphi, end1), (d2phi, end2) = [(fk[:-2], fk[-2:]) for fk in f]
         self.root_d2 = end2[0]                       # phi_i''(0)
         self.tip, self.tip_d1 = end0[1], end1[1]     # phi_i(1), phi_i'(1)
         self.xi, self.wq = xi, wq
@@ -266,6 +292,15 @@ class ModalBasis:
         self.G2 = integral(1.0 - xi**2, dphi, dphi)
         self.X1 = integral(xi, phi, dphi)            # for dw/dt = 0 at fixed x
         self.F0 = wq @ phi
+
+
+def _resolve_basis(case: MovingBeamCase, basis: str) -> str:
+    """Map ``"auto"`` to a basis: clamped-free eigenfunctions without a tip mass (they meet both free-end
+    conditions exactly), else the hybrid set (the tip shear EI w''' = m a_z needs a function with
+    phi'''(1) != 0; pure eigenfunctions then converge only algebraically)."""
+    if basis == "auto":
+        return "eigen" if case.tip_mass == 0.0 else "hybrid"
+    return basis
 
 
 def _speed_function(case: MovingBeamCase):
@@ -328,7 +363,7 @@ def axial_force(case: MovingBeamCase, x, L: float, v_dot: float):
 
 
 def natural_frequencies(case: MovingBeamCase, length: float | None = None, n_modes: int = 6,
-                        direction: str = "z", basis: str = "legendre") -> np.ndarray:
+                        direction: str = "z", basis: str = "auto") -> np.ndarray:
     """Free-vibration angular frequencies of the fixed-length beam (v = v_dot = 0) on the spinning hub.
 
     Parameters
@@ -341,8 +376,8 @@ def natural_frequencies(case: MovingBeamCase, length: float | None = None, n_mod
         Number of basis functions.
     direction : {"z", "y"}
         Out-of-plane or in-plane bending.
-    basis : {"legendre", "eigen"}
-        Shape functions.
+    basis : {"auto", "eigen", "hybrid", "legendre"}
+        Shape functions (``"auto"`` as in :func:`simulate`).
 
     Returns
     -------
@@ -350,7 +385,8 @@ def natural_frequencies(case: MovingBeamCase, length: float | None = None, n_mod
         Ascending angular frequencies [rad/s] (negative omega^2 returned as negative frequencies).
     """
     L = case.length0 if length is None else float(length)
-    M, _, K, _ = system_matrices(case, ModalBasis(n_modes, basis), L, 0.0, 0.0, direction)
+    M, _, K, _ = system_matrices(case, ModalBasis(n_modes, _resolve_basis(case, basis)), L, 0.0, 0.0,
+                                 direction)
     lam = np.sort(eig(K, M, right=False).real)
     return np.sign(lam) * np.sqrt(np.abs(lam))
 
@@ -361,18 +397,154 @@ def _initial_state(case: MovingBeamCase, basis: ModalBasis, v: float):
     M = case.rho * case.A * L0 * b.M0 + case.tip_mass * np.outer(b.tip, b.tip)
     w0 = 0.5 * d * (3.0 * b.xi**2 - b.xi**3)       # static tip-load shape in xi = x / L0
     load = case.rho * case.A * L0 * (b.phi.T @ (b.wq * w0)) + case.tip_mass * b.tip * d
-    a0 = np.linalg.solve(M, load)                   # mass-weighted projection (exact for "legendre")
+    a0 = np.linalg.solve(M, load)                   # mass-weighted projection (exact for hybrid, legendre)
     rhoA = case.rho * case.A
     if case.initial_velocity == "spatial_rest":      # sum phi a' = xi (v / L) sum phi' a
         rhs = rhoA * v * (b.X1 @ a0) + case.tip_mass * (v / L0) * b.tip * (b.tip_d1 @ a0)
-    else:                                            # min kinetic energy of Dw/Dt
+    elif case.initial_velocity == "material_rest":   # min kinetic energy of Dw/Dt
         rhs = -rhoA * v * (b.C1 @ a0)
+    else:                                            # grid_rest: w frozen at fixed xi
+        rhs = np.zeros(b.n)
     adot0 = np.linalg.solve(M, rhs)
     return a0, adot0
 
 
-def simulate(case: MovingBeamCase, t_eval, n_modes: int = 6, basis: str = "legendre",
-             method: str = "DOP853", rtol: float = RTOL) -> dict:
+class _ModalOperator:
+    """Fast evaluation of Eq. (A5) for one direction in fixed modal coordinates ``a = T q``.
+
+    ``T`` holds the Ritz modes of the non-moving beam at ``L0`` (columns scaled to unit maximum
+    deflection), so each state component is one vibration mode in metres and the absolute tolerance of
+    the integrator means the same thing for every mode.  ``M^-1`` is applied through Sherman-Morrison
+    (``M = rho A L M0 + m t t^T``), so every matrix product is precomputed and only 14 scalar
+    coefficients depend on time: ``q'' = -(c(t) @ W) [q; q'] + g(t)``.
+    """
+
+    NAMES = ("C1", "K2", "S", "G0", "G1", "G2")
+
+    def __init__(self, case: MovingBeamCase, basis: ModalBasis, direction: str):
+        self.case, self.direction = case, direction
+        b, rhoA, n = basis, case.rho * case.A, basis.n
+        M, _, K, _ = system_matrices(case, b, case.length0, 0.0, 0.0, direction)
+        if direction == "y":
+            K = K + case.omega**2 * M            # keep the pencil positive definite
+        lam, T = eigh(0.5 * (K + K.T), M)
+        self.omega_ritz = np.sqrt(lam)               # Ritz frequencies at L0 [rad/s]
+        T = T / np.max(np.abs(np.vstack([b.phi, b.tip[None, :]]) @ T), axis=0)
+        self.T, self.T_inv = T, np.linalg.inv(T)
+        tq = T.T @ b.tip
+        B0 = np.linalg.inv(T.T @ b.M0 @ T)
+        B1 = B0 @ np.outer(tq, tq) @ B0
+        X = np.array([T.T @ getattr(b, name) @ T for name in self.NAMES])
+        W = np.zeros((14, n, 2 * n))
+        W[0:6, :, :n] = B0 @ X
+        W[6:12, :, :n] = B1 @ X
+        W[12, :, n:] = B0 @ X[0]
+        W[13, :, n:] = B1 @ X[0]
+        self.W = W.reshape(14, -1)
+        self.tau = tq @ B0 @ tq
+        F0q = T.T @ b.F0
+        self.g0, self.g1, self.h0, self.h1 = B0 @ F0q, B1 @ F0q, B0 @ tq, B1 @ tq
+        self.n, self.rhoA = n, rhoA
+        self.EI = case.E * (case.I_z if direction == "z" else case.I_y)
+
+    def linear_part(self, L, v, v_dot):
+        """``J`` (n x 2n) [1/s2, 1/s] and ``g`` (n) [m/s2] with ``q'' = J [q; q'] + g``."""
+        c, rhoA = self.case, self.rhoA
+        if not L > 0.0:
+            raise ValueError(f"speed (deployment.speed) drives the length to L = {L!r} m <= 0")
+        m, Om2, R = c.tip_mass, c.omega**2, c.hub_radius
+        mu = m / (rhoA * L)
+        s = mu / (1.0 + mu * self.tau)
+        cK = [(v_dot - 2.0 * v**2 / L) / L, v**2 / L**2, self.EI / (rhoA * L**4),
+              mu * (Om2 * (R + L) - v_dot) / L, (Om2 * R - v_dot) / L, 0.5 * Om2]
+        coef = np.array(cK + [-s * k for k in cK] + [2.0 * v / L, -2.0 * s * v / L])
+        J = -(coef @ self.W).reshape(self.n, 2 * self.n)
+        if self.direction == "y":
+            J[:, :self.n] += Om2 * np.eye(self.n)
+            g = -2.0 * c.omega * v * ((self.g0 - s * self.g1) + mu * (self.h0 - s * self.h1))
+        else:
+            g = np.zeros(self.n)
+        return J, g
+
+    def acceleration(self, L, v, v_dot, y):
+        """Modal acceleration q'' of Eq. (A5) [m/s2] for the state y = [q, q'] [m, m/s]."""
+        J, g = self.linear_part(L, v, v_dot)
+        return J @ y + g
+
+
+def _length_function(case: MovingBeamCase, speed):
+    """Return t -> L(t) [m]: exact for a constant speed, else a tight quadrature of v(t)."""
+    if not callable(case.speed):
+        return lambda t: case.length0 + float(case.speed) * t
+    sol = solve_ivp(lambda t, L: [speed(t)[0]], (0.0, case.duration), [case.length0], method="DOP853",
+                    rtol=1e-13, atol=1e-14 * case.length0, dense_output=True)
+    return lambda t: float(sol.sol(t)[0])
+
+
+_TAYLOR = 1.0 / np.cumprod(np.concatenate([[1.0], np.arange(1.0, 13.0)]))   # 1/k!, k = 0..12
+
+
+def expm_taylor(X: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of the degree-12 Taylor polynomial (numpy only).
+
+    Used instead of ``scipy.linalg.expm``, which for these 10-20 sized matrices is dominated by BLAS
+    thread start-up on a loaded machine (x15 slower measured).  After scaling ``||X||_1 <= 1/4``, so the
+    truncation error is below ``0.25^13 / 13! = 2e-18`` relative.  The polynomial is evaluated by
+    Paterson-Stockmeyer in powers of ``X^4`` (5 products).
+    """
+    norm = np.abs(X).sum(axis=0).max()
+    s = int(np.ceil(np.log2(norm / 0.25))) if norm > 0.25 else 0
+    X = X / 2.0**s
+    c, eye = _TAYLOR, np.eye(len(X))
+    X2 = X @ X
+    X3 = X2 @ X
+    X4 = X2 @ X2
+    B = [c[k] * eye + c[k + 1] * X + c[k + 2] * X2 + c[k + 3] * X3 for k in (0, 4, 8)]
+    P = B[0] + X4 @ (B[1] + X4 @ (B[2] + c[12] * X4))
+    for _ in range(s):
+        P = P @ P
+    return P
+
+
+def _magnus4(op, speed, length, z0, t_eval, step):
+    """Fourth-order Magnus integrator for the linear system z' = A(t) z, z = [q, q', 1] (Blanes et al.).
+
+    ``z_{k+1} = exp(Omega) z_k`` with ``Omega = h (A1 + A2) / 2 + sqrt(3) h^2 [A2, A1] / 12`` and ``A1, A2``
+    at the two Gauss points.  The velocities are scaled by the Ritz frequencies at ``L0``
+    (``q' / omega_k``) so that ``h A`` is balanced.  The output times are hit exactly (each interval of
+    ``t_eval`` is split into equal steps <= ``step``).
+    """
+    n = op.n
+    d = np.concatenate([np.ones(n), 1.0 / op.omega_ritz, [1.0]])
+    ratio = d[:, None] / d[None, :]
+
+    template = np.zeros((2 * n + 1, 2 * n + 1))
+    template[:n, n:2 * n] = np.eye(n)
+
+    def A(t):
+        v, v_dot = speed(t)
+        J, g = op.linear_part(length(t), v, v_dot)
+        full = template.copy()
+        full[n:2 * n, :2 * n], full[n:2 * n, 2 * n] = J, g
+        return full * ratio
+
+    c1, c2 = 0.5 - np.sqrt(3.0) / 6.0, 0.5 + np.sqrt(3.0) / 6.0
+    z, t, out = d * z0, 0.0, []
+    for t_next in t_eval:
+        k = int(np.ceil((t_next - t) / step - 1e-9))
+        h = (t_next - t) / max(k, 1)
+        for _ in range(k):
+            A1, A2 = A(t + c1 * h), A(t + c2 * h)
+            z = expm_taylor(0.5 * h * (A1 + A2) + (np.sqrt(3.0) / 12.0) * h**2 * (A2 @ A1 - A1 @ A2)) @ z
+            t += h
+        t = t_next
+        out.append(z / d)
+    return np.array(out)
+
+
+def simulate(case: MovingBeamCase, t_eval, n_modes: int = 6, basis: str = "auto",
+             method: str = "magnus4", rtol: float = RTOL, magnus_step: float | None = None,
+             in_plane: bool = True) -> dict:
     """Integrate Eq. (A5) for the out-of-plane and in-plane deflections.
 
     Parameters
@@ -382,20 +554,34 @@ def simulate(case: MovingBeamCase, t_eval, n_modes: int = 6, basis: str = "legen
     t_eval : array_like
         Output times [s], increasing, within ``[0, case.duration]``.
     n_modes : int
-        Basis functions per direction (converged at 6-8 for the section-3 case).
-    basis : {"legendre", "eigen"}
-        Shape functions (see module docstring).
+        Basis functions per direction (6 converges the section-3 tip history to ~1e-4 of its amplitude).
+    basis : {"auto", "eigen", "hybrid", "legendre"}
+        Shape functions (module docstring); ``"auto"`` = ``"eigen"`` without a tip mass, else ``"hybrid"``.
     method : str
-        ``solve_ivp`` method (``"DOP853"`` or ``"Radau"``).
+        ``"magnus4"`` (default: fixed-step fourth-order Magnus, agrees with DOP853 to ~1e-9 of the
+        amplitude, 5-30x faster) or a ``solve_ivp`` method such as ``"DOP853"`` (with ``rtol`` and an
+        absolute tolerance of ``ATOL_FRACTION`` times the response scale per vibration mode).
     rtol : float
         Relative tolerance of ``solve_ivp``.
+    magnus_step : float, optional
+        Largest Magnus step [s]; default ``MAGNUS_CFL`` over the highest Ritz frequency at the shortest
+        length of the run.
+    in_plane : bool
+        Integrate the in-plane (y) deflection when the hub spins (its modes are ~16x faster, so it costs
+        most of the time); ``False`` returns NaN for ``tip_y``.  Without spin, or at zero speed, the
+        in-plane deflection is identically zero and is not integrated.
 
     Returns
     -------
     dict
         ``t`` [s], ``tip_z`` and ``tip_y`` (tip deflections in the rotating hub frame) [m], ``L`` [m],
-        ``v`` [m/s], ``v_dot`` [m/s2], modal coordinates ``a_z``, ``adot_z``, ``a_y``, ``adot_y``
-        (shape (len(t), n_modes)), and ``basis`` (the ModalBasis used).
+        ``v`` [m/s], ``v_dot`` [m/s2], basis coordinates ``a_z``, ``adot_z``, ``a_y``, ``adot_y``
+        (shape (len(t), n_modes)), ``basis`` (the ModalBasis used) and ``nfev`` (solve_ivp only).
+
+    Raises
+    ------
+    ValueError
+        Bad ``t_eval``, ``n_modes``, ``basis`` or ``magnus_step``, or a speed that shortens the beam to zero.
     """
     t_eval = np.asarray(t_eval, dtype=float)
     if t_eval.ndim != 1 or t_eval.size == 0 or np.any(np.diff(t_eval) < 0.0):
@@ -403,47 +589,78 @@ def simulate(case: MovingBeamCase, t_eval, n_modes: int = 6, basis: str = "legen
     if t_eval[0] < 0.0 or t_eval[-1] > case.duration * (1.0 + 1e-12):
         raise ValueError(f"t_eval must lie in [0, duration = {case.duration!r} s], "
                          f"got [{t_eval[0]!r}, {t_eval[-1]!r}]")
-    b = ModalBasis(n_modes, basis)
+    b = ModalBasis(n_modes, _resolve_basis(case, basis))
     n = b.n
     speed = _speed_function(case)
     v0, _ = speed(0.0)
     a0, adot0 = _initial_state(case, b, v0)
-    spinning = case.omega != 0.0
+    # z and y are decoupled in the linear theory: integrate them separately, so that the much stiffer
+    # in-plane modes (E I_y >> E I_z) do not set the step of the out-of-plane problem.
+    runs = {"z": (a0, adot0, abs(case.tip_deflection0))}
+    y_forced = case.omega != 0.0 and (callable(case.speed) or case.speed != 0.0)
+    if y_forced and in_plane:
+        runs["y"] = (np.zeros(n), np.zeros(n), _coriolis_deflection_scale(case, speed))
+    out = dict(basis=b, nfev=0)
+    length = _length_function(case, speed)
+    for direction, (a_start, adot_start, scale) in runs.items():
+        op = _ModalOperator(case, b, direction)
+        q0, qdot0 = op.T_inv @ a_start, op.T_inv @ adot_start
+        if method == "magnus4":
+            step = magnus_step
+            if step is None:
+                L_min = min(length(t) for t in np.linspace(0.0, t_eval[-1], 201))
+                step = MAGNUS_CFL / (op.omega_ritz.max() * (case.length0 / L_min) ** 2)
+            if not (np.isfinite(step) and step > 0.0):
+                raise ValueError(f"magnus_step must be > 0 s, got {step!r}")
+            Z = _magnus4(op, speed, length, np.concatenate([q0, qdot0, [1.0]]), t_eval, step)
+            t_out, Q, Qdot, L_out = t_eval, Z[:, :n], Z[:, n:2 * n], np.array([length(t) for t in t_eval])
+        else:
+            def rhs(t, y, op=op):
+                v, v_dot = speed(t)
+                return np.concatenate([y[n:2 * n], op.acceleration(y[-1], v, v_dot, y[:2 * n]), [v]])
 
-    def rhs(t, y):
-        L = y[-1]
-        v, v_dot = speed(t)
-        out = np.empty_like(y)
-        blocks = ("z", "y") if spinning else ("z",)
-        for k, direction in enumerate(blocks):
-            a, adot = y[2 * k * n:(2 * k + 1) * n], y[(2 * k + 1) * n:(2 * k + 2) * n]
-            M, C, K, f = system_matrices(case, b, L, v, v_dot, direction)
-            out[2 * k * n:(2 * k + 1) * n] = adot
-            out[(2 * k + 1) * n:(2 * k + 2) * n] = np.linalg.solve(M, f - C @ adot - K @ a)
-        out[-1] = v
-        return out
+            y0 = np.concatenate([q0, qdot0, [case.length0]])
+            atol = np.full(y0.size, ATOL_FRACTION * max(scale, 1e-9))
+            atol[-1] = ATOL_FRACTION * case.length0
+            sol = solve_ivp(rhs, (0.0, float(t_eval[-1])), y0, method=method, t_eval=t_eval,
+                            rtol=rtol, atol=atol)
+            if not sol.success:
+                raise RuntimeError(f"solve_ivp failed ({direction}): {sol.message}")
+            t_out, Q, Qdot, L_out = sol.t, sol.y[:n].T, sol.y[n:2 * n].T, sol.y[-1]
+            out["nfev"] += sol.nfev
+        out[f"a_{direction}"], out[f"adot_{direction}"] = Q @ op.T.T, Qdot @ op.T.T
+        out["t"], out["L"] = t_out, L_out
+    if "a_y" not in out:
+        fill = np.nan if y_forced else 0.0
+        out["a_y"], out["adot_y"] = np.full_like(out["a_z"], fill), np.full_like(out["a_z"], fill)
+    out["tip_z"], out["tip_y"] = out["a_z"] @ b.tip, out["a_y"] @ b.tip
+    vv = np.array([speed(t) for t in out["t"]])
+    out["v"], out["v_dot"] = vv[:, 0], vv[:, 1]
+    return out
 
-    y0 = [a0, adot0] + ([np.zeros(n), np.zeros(n)] if spinning else []) + [[case.length0]]
-    y0 = np.concatenate(y0)
-    scale = max(abs(case.tip_deflection0), 1e-3)
-    atol = np.full(y0.size, ATOL_FRACTION * scale)
-    atol[-1] = ATOL_FRACTION * case.length0
-    sol = solve_ivp(rhs, (0.0, float(t_eval[-1])), y0, method=method, t_eval=t_eval, rtol=rtol, atol=atol)
-    if not sol.success:
-        raise RuntimeError(f"solve_ivp failed: {sol.message}")
-    Y = sol.y.T
-    a_z, adot_z = Y[:, :n], Y[:, n:2 * n]
-    if spinning:
-        a_y, adot_y = Y[:, 2 * n:3 * n], Y[:, 3 * n:4 * n]
-    else:
-        a_y, adot_y = np.zeros_like(a_z), np.zeros_like(a_z)
-    vv = np.array([speed(t) for t in sol.t])
-    return dict(t=sol.t, tip_z=a_z @ b.tip, tip_y=a_y @ b.tip, L=Y[:, -1], v=vv[:, 0], v_dot=vv[:, 1],
-                a_z=a_z, adot_z=adot_z, a_y=a_y, adot_y=adot_y, basis=b)
+
+def _coriolis_deflection_scale(case: MovingBeamCase, speed) -> float:
+    """Order of the in-plane tip deflection under the Coriolis load 2 Omega v rho A [m] (sets atol only)."""
+    t = np.linspace(0.0, case.duration, 201)
+    v = np.abs([speed(ti)[0] for ti in t])
+    L = case.length0 + np.max(np.abs(np.concatenate([[0.0], np.cumsum(v[1:] * np.diff(t))])))
+    EI = case.E * case.I_y
+    q = 2.0 * abs(case.omega) * np.max(v)
+    return q * (case.rho * case.A * L**4 / (8.0 * EI) + case.tip_mass * L**3 / (3.0 * EI))
+
+
+def _energy(case, b, a, adot, L, v, direction):
+    """Transverse energy of one state (complex-safe, for the complex-step derivative) [J]."""
+    EI = case.E * (case.I_z if direction == "z" else case.I_y)
+    eta = (v / L) * (1.0 - b.xi)
+    W = b.phi @ adot + eta * (b.dphi @ a)                       # Dw/Dt
+    d2w = b.d2phi @ a
+    return (0.5 * case.rho * case.A * L * (b.wq @ W**2) + 0.5 * case.tip_mass * (b.tip @ adot) ** 2
+            + 0.5 * EI / L**3 * (b.wq @ d2w**2))
 
 
 def energy_balance(case: MovingBeamCase, result: dict, direction: str = "z") -> dict:
-    """Transverse energy and its exact rate, Eq. (A6), evaluated on a simulated Galerkin solution.
+    """Transverse energy, its exact continuum rate Eq. (A6) and the rate of the Galerkin model.
 
     Parameters
     ----------
@@ -457,27 +674,33 @@ def energy_balance(case: MovingBeamCase, result: dict, direction: str = "z") -> 
     Returns
     -------
     dict
-        ``E`` transverse mechanical energy (relative kinetic + bending) [J] and ``power`` = the right-hand
-        side of Eq. (A6) [W], both at ``result["t"]``.  ``E(t) - E(0) = int power dt`` holds for the exact
-        solution; for the Galerkin solution up to its discretisation error.
+        At ``result["t"]``: ``E`` transverse mechanical energy (relative kinetic + bending) [J];
+        ``power`` the right-hand side of Eq. (A6) evaluated on the Galerkin fields [W]; ``rate`` the
+        exact time derivative of ``E`` along the Galerkin equations (A5) (complex-step derivative, with
+        a'' from :func:`system_matrices`) [W].  For the exact solution ``rate == power``; the Galerkin
+        model satisfies it up to its discretisation error.
     """
     b = result["basis"]
     a, adot = (result["a_z"], result["adot_z"]) if direction == "z" else (result["a_y"], result["adot_y"])
     EI = case.E * (case.I_z if direction == "z" else case.I_y)
     rhoA, m, xi, wq = case.rho * case.A, case.tip_mass, b.xi, b.wq
-    E, power = np.empty(len(a)), np.empty(len(a))
+    E, power, rate = (np.empty(len(a)) for _ in range(3))
+    h = 1e-30                                                    # complex step
     for k, (L, v, v_dot) in enumerate(zip(result["L"], result["v"], result["v_dot"])):
         eta, deta = (v / L) * (1.0 - xi), -v / L
         w, dw, d2w = b.phi @ a[k], b.dphi @ a[k], b.d2phi @ a[k]
         W = b.phi @ adot[k] + eta * dw                           # Dw/Dt
         dW = b.dphi @ adot[k] + deta * dw + eta * d2w            # d(Dw/Dt)/dxi
         W_tip = b.tip @ adot[k]                                  # eta(1) = 0
-        E[k] = (0.5 * rhoA * L * (wq @ W**2) + 0.5 * m * W_tip**2
-                + 0.5 * EI / L**3 * (wq @ d2w**2))
+        E[k] = _energy(case, b, a[k], adot[k], L, v, direction)
         P = axial_force(case, xi * L, L, v_dot)
         p = -0.5 * v * EI * (b.root_d2 @ a[k] / L**2) ** 2 - (wq @ (P * dw * dW)) / L
         if direction == "y":
             p += case.omega**2 * (rhoA * L * (wq @ (w * W)) + m * (b.tip @ a[k]) * W_tip)
             p -= 2.0 * case.omega * v * (rhoA * L * (wq @ W) + m * W_tip)
         power[k] = p
-    return dict(E=E, power=power)
+        M, C, K, f = system_matrices(case, b, L, v, v_dot, direction)
+        addot = np.linalg.solve(M, f - C @ adot[k] - K @ a[k])
+        rate[k] = _energy(case, b, a[k] + 1j * h * adot[k], adot[k] + 1j * h * addot,
+                          L + 1j * h * v, v + 1j * h * v_dot, direction).imag / h
+    return dict(E=E, power=power, rate=rate)
