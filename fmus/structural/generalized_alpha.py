@@ -30,29 +30,40 @@ equilibrated symmetrically (Jacobi on the dynamic block, row-max on the constrai
 boom mixes a 500 kg hub with 1e-11 kg m^2 gradient inertias.  Sparse LU with partial pivoting (SuperLU);
 every solve's backward error is checked.
 
+Newton starts from a predictor that extrapolates smooth coordinates and holds stiff, numerically damped ones
+(``GeneralizedAlpha._predict``): on the assembled boom, extrapolating the 1e9 m/s^2 accelerations of the
+cross-section gradients made Newton fail.  Modified Newton keeps the LU across iterations and steps and
+refreshes it when the observed contraction predicts more than REFRESH_ITERATIONS further iterations.
+
 Convergence (all three must hold, tolerances relative so that the stiff axial/bending ratio EA/EI ~ 2e4 of
 the boom does not put an absolute test at the round-off floor):
   * increment: eta ||dq||_inf / (1 + ||q||_inf) <= tol, eta = theta/(1 - theta) from the observed contraction
     theta (Hairer & Wanner's estimate, essential for modified Newton), eta = 1 on the first increment;
-  * residual, relative to the force level: |r_i| <= tol F + floor_i for every row, with
+  * residual, relative to the force level: |r_i| <= force_tol F + floor_i for every row, with
     F = ||M a||_inf + ||f||_inf + ||Phi_q^T lam||_inf and the round-off floor
     floor_i = ROUNDOFF_FACTOR eps (1 + ||q||_inf) d_i / (beta h^2), d_i the row's diagonal of the scaled
     iteration matrix.  The floor is what a = beta'(q - q_base) can resolve once q is exact to eps: it
     dominates at small h and is the well-known eps/h^2 limit of lam in index-3 formulations;
   * constraints: ||Phi||_inf <= tol (1 + ||q||_inf)  (tol times a length scale).
 
-Starting values (Arnold & Bruls 2007, Sec. 4): ``initialize`` computes consistent a_0 and lam_0.  With the
-plain choice acc_0 = a_0 the positions and velocities are second-order accurate, but lam and a carry an
-O(h) error that decays like rho_inf^n (it does not decay for rho_inf = 1).  Passing ``h_start`` perturbs
-acc_0 = a_0 + (alpha_m - alpha_f) h da/dt(t_0), with da/dt from a second consistent-acceleration solve
-one step ahead, which makes lam second order from the first step.  The auxiliary acceleration approximates
-a(t_n + (alpha_m - alpha_f) h), so a change of step size (step rejection in ``advance``) again costs an
-O(h) transient in lam.
+Starting values.  ``initialize`` computes consistent a_0 and lam_0 and projects v_0 onto Phi_q v = -Phi_t.
+With acc_0 = a_0 (the default) q and v are second order, but lam and a carry an O(h) transient
+~ n (-rho_inf)^n that dies out after some tens of steps for rho_inf = 0.8 (and never for rho_inf = 1).
+THEORY_NOTES (c) suggests removing it by acc_0 = a_0 + (alpha_m - alpha_f) h d3q/dt3 (Arnold & Bruls'
+perturbed start, quoted from memory).  Checked here on the pendulum: that alone does NOT remove the
+transient.  The cause is the velocity: for a constrained (or prescribed) coordinate g(t), inserting the
+smooth ansatz acc_n = g''(t_n + c1 h), v_n = g'(t_n) + c2 h^2 d3g/dt3 into the update formulas gives
+c1 = alpha_m - alpha_f and c2 = 1/6 - beta - (alpha_m - alpha_f)/2, so the discrete velocities differ from
+the exact ones by O(h^2) in the constrained directions; starting from the exact v_0 excites the homogeneous
+solution with an O(h) amplitude in acc, a and lam.  With ``h_start`` both perturbations are applied (the
+velocity one as the minimum-M-norm dv with Phi_q dv = c2 h^2 Phi_q d3q/dt3) and lam is second order from the
+first step (tests/test_generalized_alpha.py).  A later change of step size (rejection in ``advance``)
+restarts a smaller O(h) transient of the same kind.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -60,16 +71,24 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 # --- tuning constants -------------------------------------------------------------------------------------------
-NEWTON_TOL = 1e-10              # relative increment / displacement-equivalent residual / constraint (x length)
+NEWTON_TOL = 1e-10              # relative increment ||dq||/(1+||q||), and constraint residual / (1 + ||q||) [m]
+FORCE_TOL = 1e-8                # residual relative to the force level (lam to ~1e-8 of the largest force)
 MAX_NEWTON_ITERATIONS = 15      # more than this means the step is too large: reject and halve
-THETA_REFRESH = 0.3             # contraction worse than this with a reused matrix: re-evaluate and refactor
-THETA_DIVERGE = 2.0             # contraction worse than this with a fresh matrix: Newton diverges, give up
+REFRESH_ITERATIONS = 3          # a reused matrix is refreshed when, at its observed contraction, more than this
+                                # many further iterations would be needed (one refresh costs about that much)
+THETA_DIVERGE = 2.0             # increments growing faster than this while the residual grows: Newton diverges
 REFRESH_AFTER_ITERATIONS = 5    # a step that needed more solves than this refactors at the start of the next
 INITIAL_PHI_TOL = 1e-8          # ||Phi(q0)|| above this (x (1 + ||q0||)) is an inconsistent start, not round-off
 LINEAR_BACKWARD_ERROR_TOL = 1e-11   # normwise backward error of one LU solve; one refinement step, then fail
 ROUNDOFF_FACTOR = 10.0          # residual floor = this x eps x (1 + |q|) x (row diagonal) / (beta h^2): the
                                 # accuracy to which a = beta'(q - q_base) can be formed once q is exact to eps
 EPS = np.finfo(float).eps
+NOISE_FACTOR = 100.0            # increments below this x eps x (1 + |q|), or below NOISE_TOL_FRACTION x tol x
+NOISE_TOL_FRACTION = 1e-2       # (1 + |q|), are noise: accepted without a contraction estimate
+PREDICTORS = ("auto", "secant", "position", "velocity", "extrapolate")
+PREDICTOR = "auto"              # Newton start: extrapolate smooth coordinates, hold stiff ones (see _predict)
+EXTRAPOLATE_MIN_DALPHA = 0.05   # predictor uses da/dt = (acc - a)/((alpha_m - alpha_f) h) only when |alpha_m - alpha_f|
+                                # is at least this (rho_inf <~ 0.9); nearer 1 it would amplify noise in acc
 DIAG_FLOOR = 1e-300             # floor of |diagonal| in the equilibration (a coordinate with no mass/stiffness)
 H_RELATIVE_MATCH = 1e-9         # a cached factorisation is reused for step sizes equal to this relative precision
 DEFAULT_MIN_STEP_FRACTION = 2.0**-10   # advance(): default h_min = h * this
@@ -103,7 +122,8 @@ class NewtonFailure(RuntimeError):
 @dataclass
 class AlphaState:
     """Integrator state at time t: coordinates q, velocities v, true accelerations a, auxiliary accelerations
-    acc (Arnold-Bruls), Lagrange multipliers lam.  Plain numpy, picklable."""
+    acc (Arnold-Bruls), Lagrange multipliers lam.  dq_last = q_n - q_{n-1} and h_last of the step that produced
+    it only seed the Newton predictor (None / 0 after initialize).  Plain numpy, picklable."""
 
     t: float
     q: np.ndarray
@@ -111,20 +131,22 @@ class AlphaState:
     a: np.ndarray
     acc: np.ndarray
     lam: np.ndarray
+    dq_last: np.ndarray | None = None
+    h_last: float = 0.0
 
     def copy(self) -> "AlphaState":
         """Deep copy."""
         return AlphaState(float(self.t), self.q.copy(), self.v.copy(), self.a.copy(), self.acc.copy(),
-                          self.lam.copy())
+                          self.lam.copy(), None if self.dq_last is None else self.dq_last.copy(), self.h_last)
 
 
 @dataclass
 class StepInfo:
     """Outcome of one Newton solve (one step attempt)."""
 
-    iterations: int = 0                # linear solves (Newton iterations)
+    iterations: int = 0                # linear solves (Newton iterations); residual evaluations = this + 1
     converged: bool = False
-    residual_norm: float = np.inf      # max_i |r_i| / (tol F + floor_i) at acceptance (<= 1 when converged) [-]
+    residual_norm: float = np.inf      # max_i |r_i| / (force_tol F + floor_i) at acceptance (<= 1 if converged) [-]
     constraint_norm: float = np.inf    # ||Phi||_inf at acceptance [constraint units, m or -]
     increment_norm: float = np.inf     # eta ||dq|| / (1 + ||q||) of the last increment [-]
     force_residual: float = np.inf     # ||r||_inf / F, F = ||M a||_inf + ||f||_inf + ||Phi_q^T lam||_inf [-]
@@ -143,12 +165,27 @@ class AdvanceStats:
     factorizations: int = 0
     max_constraint_norm: float = 0.0
     min_step: float = np.inf
-    time_residual: float = 0.0         # problem.forces/constraints without Jacobian, plus residual assembly
+    time_residual: float = 0.0         # problem.forces/constraints callbacks without Jacobian
     time_jacobian: float = 0.0         # problem.forces/constraints with Jacobian
-    time_factorization: float = 0.0    # iteration-matrix assembly, equilibration and LU
+    time_factorization: float = 0.0    # iteration-matrix assembly (after the callbacks), equilibration and LU
     time_solve: float = 0.0            # LU solves and their residual checks
     time_total: float = 0.0
     failures: list = field(default_factory=list)   # (t, h, reason) of each rejected attempt
+
+
+def _amax(x):
+    """max |x| (0 for an empty array); cheaper than np.max(np.abs(x), initial=0) on small arrays."""
+    return float(np.abs(x).max()) if x.size else 0.0
+
+
+def _rmatvec(A, y, n):
+    """A^T y for a sparse (m, n) matrix A; a bincount on CSR data avoids building the transpose."""
+    if A.shape[0] == 0:
+        return np.zeros(n)
+    if A.format == "csr":
+        rows = np.repeat(y, np.diff(A.indptr))
+        return np.bincount(A.indices, weights=A.data * rows, minlength=n)
+    return A.T @ y
 
 
 def _as_sparse(A, shape):
@@ -202,21 +239,23 @@ class _Factorization:
         except RuntimeError as exc:                  # "Factor is exactly singular"
             raise NewtonFailure(f"iteration matrix is singular: {exc}", reason="singular matrix") from exc
 
-    def solve(self, b):
-        """Solve A x = b; check the normwise backward error, refine once if needed."""
+    def solve(self, b, counters=None):
+        """Solve A x = b; check the normwise backward error, refine once if it is too large."""
+        t_a = time.perf_counter()
         be = self.d * b
         y = self.lu.solve(be)
-        res = be - self.A @ y
-        scale = self.normA * np.max(np.abs(y), initial=0.0) + np.max(np.abs(be), initial=0.0)
-        err = np.max(np.abs(res), initial=0.0) / scale if scale > 0.0 else 0.0
-        if not np.isfinite(err) or err > LINEAR_BACKWARD_ERROR_TOL:
-            y = y + self.lu.solve(res)
+        for attempt in range(2):
             res = be - self.A @ y
-            scale = self.normA * np.max(np.abs(y), initial=0.0) + np.max(np.abs(be), initial=0.0)
-            err = np.max(np.abs(res), initial=0.0) / scale if scale > 0.0 else 0.0
-            if not np.isfinite(err) or err > LINEAR_BACKWARD_ERROR_TOL:
+            scale = self.normA * _amax(y) + _amax(be)
+            err = _amax(res) / scale if scale > 0.0 else 0.0
+            if err <= LINEAR_BACKWARD_ERROR_TOL:
+                break
+            if attempt == 1 or not np.isfinite(err):
                 raise NewtonFailure(f"linear solve inaccurate: backward error {err:.3g} after refinement",
                                     reason="ill-conditioned iteration matrix")
+            y = y + self.lu.solve(res)
+        if counters is not None:
+            counters["time_solve"] += time.perf_counter() - t_a
         return self.d * y
 
 
@@ -228,18 +267,23 @@ class GeneralizedAlpha:
     rho_inf : float
         Spectral radius at infinite frequency, in [0, 1] (1: no numerical dissipation, trapezoidal-like).
     tol : float
-        Newton tolerance, relative (see module docstring) [-].
+        Newton tolerance on increments and constraints, relative (see module docstring) [-].
+    force_tol : float
+        Newton tolerance on the residual relative to the force level [-].
     max_iterations : int
         Newton iterations (linear solves) per step before the step is declared failed.
     modified_newton : bool
-        Reuse the LU factorisation across iterations and steps while it contracts fast (THETA_REFRESH).
+        Reuse the LU factorisation across iterations and steps while it contracts fast enough.
     scaled : bool
         Use the beta h^2 scaling of the dynamic rows and lam_tilde = beta h^2 lam (Bottasso et al. 2008).
         False gives the plain iteration matrix, only for demonstrating why the scaling is needed.
     equilibrate : bool
         Symmetric diagonal equilibration of the iteration matrix before the LU.
-    theta_refresh : float
-        Contraction rate above which a reused matrix is refreshed.
+    refresh_iterations : int
+        Modified Newton refreshes (re-evaluates and refactors) the matrix when the observed contraction
+        predicts more than this many further iterations, or when it does not contract.
+    predictor : {"auto", "secant", "position", "velocity", "extrapolate"}
+        Newton's starting point (see ``_predict``); "auto" is robust with stiff modes and O(h^3) on smooth ones.
 
     Attributes
     ----------
@@ -251,28 +295,35 @@ class GeneralizedAlpha:
 
     order = 2
 
-    def __init__(self, rho_inf=0.8, *, tol=NEWTON_TOL, max_iterations=MAX_NEWTON_ITERATIONS,
-                 modified_newton=True, scaled=True, equilibrate=True, theta_refresh=THETA_REFRESH):
+    def __init__(self, rho_inf=0.8, *, tol=NEWTON_TOL, force_tol=FORCE_TOL, max_iterations=MAX_NEWTON_ITERATIONS,
+                 modified_newton=True, scaled=True, equilibrate=True,
+                 refresh_iterations=REFRESH_ITERATIONS, predictor=PREDICTOR):
         if not (np.isfinite(rho_inf) and 0.0 <= rho_inf <= 1.0):
             raise ValueError(f"rho_inf must be in [0, 1], got {rho_inf!r}")
         if not (np.isfinite(tol) and tol > 0.0):
             raise ValueError(f"tol must be > 0, got {tol!r}")
         if int(max_iterations) < 1:
             raise ValueError(f"max_iterations must be >= 1, got {max_iterations!r}")
-        if not (0.0 < theta_refresh < 1.0):
-            raise ValueError(f"theta_refresh must be in (0, 1), got {theta_refresh!r}")
+        if predictor not in PREDICTORS:
+            raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
+        self.predictor = predictor
+        if int(refresh_iterations) < 1:
+            raise ValueError(f"refresh_iterations must be >= 1, got {refresh_iterations!r}")
         self.rho_inf = float(rho_inf)
         self.alpha_m = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
         self.alpha_f = rho_inf / (rho_inf + 1.0)
         self.gamma = 0.5 + self.alpha_f - self.alpha_m
         self.beta = 0.25 * (self.gamma + 0.5) ** 2
+        if not (np.isfinite(force_tol) and force_tol > 0.0):
+            raise ValueError(f"force_tol must be > 0, got {force_tol!r}")
         self.tol = float(tol)
+        self.force_tol = float(force_tol)
         self.max_iterations = int(max_iterations)
         self.modified_newton = bool(modified_newton)
         self.scaled = bool(scaled)
         self.equilibrate = bool(equilibrate)
-        self.theta_refresh = float(theta_refresh)
-        self._cache = None          # (key, _Factorization, coefficient h) reused by modified Newton
+        self.refresh_iterations = int(refresh_iterations)
+        self._cache = None          # (problem, n, m), _Factorization, h: reused by modified Newton
         self._counters = dict(time_residual=0.0, time_jacobian=0.0, time_factorization=0.0, time_solve=0.0,
                               factorizations=0)
 
@@ -312,8 +363,10 @@ class GeneralizedAlpha:
         v0 : array (n,)
             Initial velocities; replaced by the minimum-M-norm correction that satisfies Phi_q v = -Phi_t [m/s].
         h_start : float, optional
-            Step size of the first step [s].  If given, acc_0 = a_0 + (alpha_m - alpha_f) h_start da/dt(t0)
-            (Arnold & Bruls' perturbed start, makes lam second order from step 1); else acc_0 = a_0.
+            Step size of the first steps [s].  If given, the perturbed start (module docstring) is used:
+            acc_0 = a_0 + (alpha_m - alpha_f) h_start j and v_0 += c2 h_start^2 (constrained part of j), with
+            j = d3q/dt3 from central differences of consistent accelerations; lam is then second order from
+            the first step.  Else acc_0 = a_0 and v_0 satisfies the velocity constraint exactly.
 
         Returns
         -------
@@ -346,27 +399,34 @@ class GeneralizedAlpha:
             h_start = float(h_start)
             if not (np.isfinite(h_start) and h_start > 0.0):
                 raise ValueError(f"h_start must be > 0 s, got {h_start!r}")
-            # da/dt by a forward difference over one step: consistent acceleration at the Taylor-predicted state
-            q1 = q0 + h_start * v + 0.5 * h_start**2 * a0
-            v1 = v + h_start * a0
-            fac1, _, _, _ = self._consistent_solve(problem, t0 + h_start, q1)
-            a1, _ = self._consistent_acceleration(problem, t0 + h_start, q1, v1, fac1)
-            acc0 = a0 + (self.alpha_m - self.alpha_f) * h_start * (a1 - a0) / h_start
+            # da/dt by a central difference over +-h_start of consistent accelerations at Taylor-predicted states
+            a_pm = []
+            for dt in (h_start, -h_start):
+                q1 = q0 + dt * v + 0.5 * dt * dt * a0
+                v1 = v + dt * a0
+                fac1, _, _, _ = self._consistent_solve(problem, t0 + dt, q1)
+                a_pm.append(self._consistent_acceleration(problem, t0 + dt, q1, v1, fac1)[0])
+            jerk = (a_pm[0] - a_pm[1]) / (2.0 * h_start)
+            dalpha = self.alpha_m - self.alpha_f
+            acc0 = a0 + dalpha * h_start * jerk
+            # the smooth discrete solution has v_n = v(t_n) + c2 h^2 d3q/dt3 in the constrained directions
+            c2 = 1.0 / 6.0 - self.beta - 0.5 * dalpha
+            if m:
+                dv = fac.solve(np.concatenate([np.zeros(n), c2 * h_start**2 * (Phi_q @ jerk)]))[:n]
+                v = v + dv
         return AlphaState(t0, q0, v, a0, acc0, lam0)
 
     # ------------------------------------------------------------------------------------------------------------
-    def _build(self, problem, q, v, lam, t, h, M, c):
-        """Evaluate the tangent at (q, v, lam, t) and factor the (scaled) iteration matrix."""
+    def _tangent(self, problem, q, v, lam, t, h, M):
+        """(S, Phi_q): s (beta' M + gamma' C_t + K_t + H) with s = beta h^2 (scaled) or 1, and Phi_q."""
         n, m = problem.n_coords, problem.n_constraints
         t_a = time.perf_counter()
         _, K_t, C_t = problem.forces(q, v, t, True)
         _, Phi_q, H = problem.constraints(q, t, lam)
-        t_b = time.perf_counter()
+        self._counters["time_jacobian"] += time.perf_counter() - t_a
         beta, gamma = self.beta, self.gamma
-        mass_coef = (1.0 - self.alpha_m) / (1.0 - self.alpha_f)     # = beta h^2 * beta'
         s = beta * h * h if self.scaled else 1.0
-        # iteration matrix S_t = beta' M + gamma' C_t + K_t + H, times s
-        parts = [(mass_coef / (beta * h * h) * s, M)]
+        parts = [((1.0 - self.alpha_m) / (1.0 - self.alpha_f) / (beta * h * h) * s, M)]
         if C_t is not None:
             parts.append((gamma / (beta * h) * s, _as_sparse(C_t, (n, n))))
         if K_t is not None:
@@ -377,15 +437,108 @@ class GeneralizedAlpha:
         S = sp.coo_matrix((np.concatenate([cf * A.data for (cf, _), A in zip(parts, coos)]),
                            (np.concatenate([A.row for A in coos]), np.concatenate([A.col for A in coos]))),
                           shape=(n, n))
-        fac = _Factorization(S, _as_sparse(Phi_q, (m, n)), self.equilibrate)
-        # diagonal of the *scaled* S for the displacement-equivalent residual, whatever `scaled` is
-        fac.diag_scaled = np.maximum(np.abs(fac.diag_S * (beta * h * h / s)), DIAG_FLOOR)
-        t_c = time.perf_counter()
-        self._counters["time_jacobian"] += t_b - t_a
-        self._counters["time_factorization"] += t_c - t_b
+        return S, _as_sparse(Phi_q, (m, n))
+
+    def iteration_matrix(self, problem, state, h):
+        """Newton iteration matrix [[s S_t, Phi_q^T], [Phi_q, 0]] at the predictor of a step of size h from state.
+
+        s = beta h^2 when ``scaled`` (else 1), before equilibration; for inspection (condition numbers).
+
+        Parameters
+        ----------
+        problem : DAEProblem
+        state : AlphaState
+        h : float
+            Step size [s].
+
+        Returns
+        -------
+        scipy.sparse.csc_matrix (n + m, n + m)
+        """
+        h = float(h)
+        n = problem.n_coords
+        t1 = state.t + h
+        M = _as_sparse(problem.mass(t1), (n, n))
+        acc1 = self._predict(state, h)
+        q = state.q + h * state.v + h * h * ((0.5 - self.beta) * state.acc + self.beta * acc1)
+        v = state.v + h * ((1.0 - self.gamma) * state.acc + self.gamma * acc1)
+        S, G = self._tangent(problem, q, v, state.lam, t1, h, M)
+        return sp.bmat([[S, G.T], [G, None]], format="csc")
+
+    def _build(self, problem, q, v, lam, t, h, M, c):
+        """Evaluate the tangent at (q, v, lam, t) and factor the (scaled, equilibrated) iteration matrix."""
+        t_b = time.perf_counter()
+        jac0 = self._counters["time_jacobian"]
+        S, Phi_q = self._tangent(problem, q, v, lam, t, h, M)
+        t_b += self._counters["time_jacobian"] - jac0      # assembly of S counts as factorisation time
+        beta = self.beta
+        s = beta * h * h if self.scaled else 1.0
+        fac = _Factorization(S, Phi_q, self.equilibrate)
+        # row diagonals of the *scaled* matrix set the round-off floor of the residual test
+        diag_scaled = np.abs(fac.diag_S * (beta * h * h / s))
+        fac.floor_unit = ROUNDOFF_FACTOR * EPS / (beta * h * h) * diag_scaled + DIAG_FLOOR
+        self._counters["time_factorization"] += time.perf_counter() - t_b
         self._counters["factorizations"] += 1
         self._cache = (c, fac, h)
         return fac
+
+    def _predict(self, state, h):
+        """Predicted auxiliary acceleration acc_{n+1}: Newton's starting point only, not the result.
+
+        The boom has stiff, numerically damped components (cross-section gradients with 1e-9 kg m^2 inertia,
+        the short early boom's bending modes, omega h >> 1) whose accelerations can reach 1e9 m/s^2 after a
+        small force imbalance and which alternate in sign from step to step.  Any predictor that extrapolates
+        a or v moves such a coordinate by metres and Newton then fails (observed on the assembled boom);
+        holding the position is right for them.  Smooth coordinates want the O(h^3) extrapolation.
+
+        "auto" (default): per coordinate, the extrapolated step (below) where it agrees with the secant step
+            (h/h_last) (q_n - q_{n-1}) to within the secant step's size, else no motion (dq = 0).
+        "secant": the secant step; "position": q_{n+1} = q_n; "velocity": q_n + h v_n.
+        "extrapolate": a_{n+1} = a_n + h da/dt with h da/dt ~ (acc_n - a_n)/(alpha_m - alpha_f) (acc_n
+            approximates a(t_n + (alpha_m - alpha_f) h); constant a when |alpha_m - alpha_f| is small).
+        On the first step (no history) the secant step is h v_0.
+        """
+        am, af, beta = self.alpha_m, self.alpha_f, self.beta
+        if self.predictor in ("auto", "secant"):
+            if state.dq_last is None or state.h_last <= 0.0:
+                dq_sec = h * state.v                          # first step: the (projected) initial velocity
+            else:
+                dq_sec = (h / state.h_last) * state.dq_last
+            if self.predictor == "secant":
+                dq = dq_sec
+            else:
+                # coordinate-wise: where the extrapolated step agrees with the secant step to within the
+                # secant step's size the motion is smooth and the O(h^3) extrapolation is used; elsewhere
+                # (stiff, numerically damped components, which alternate in sign) the position is held
+                dq_ext = h * h * beta * self._extrapolated(state) + h * state.v + h * h * (0.5 - beta) * state.acc
+                dq = np.where(np.abs(dq_ext - dq_sec) <= np.abs(dq_sec), dq_ext, 0.0)
+            return (dq - h * state.v - h * h * (0.5 - beta) * state.acc) / (h * h * beta)
+        if self.predictor == "position":
+            return -(state.v / h + (0.5 - beta) * state.acc) / beta
+        if self.predictor == "velocity":
+            return -(0.5 - beta) / beta * state.acc
+        return self._extrapolated(state)
+
+    def _extrapolated(self, state):
+        """acc_{n+1} for the linearly extrapolated true acceleration (constant if alpha_m ~ alpha_f)."""
+        am, af = self.alpha_m, self.alpha_f
+        a1 = state.a
+        if abs(am - af) >= EXTRAPOLATE_MIN_DALPHA:
+            a1 = state.a + (state.acc - state.a) / (am - af)
+        return ((1.0 - af) * a1 + af * state.a - am * state.acc) / (1.0 - am)
+
+    def _remaining(self, theta, dnorm, target, res_ratio, res, k):
+        """Further iterations predicted at linear contraction (increments: theta; residual: res_ratio)."""
+        if theta >= 1.0:
+            return np.inf                 # not contracting (nan: no estimate, judged by the residual alone)
+        need = 0.0
+        if 0.0 < theta < 1.0 and dnorm * theta / (1.0 - theta) > target:
+            need = np.log(target * (1.0 - theta) / (theta * dnorm)) / np.log(theta)
+        if res > 1.0 and res_ratio == res_ratio:
+            need = max(need, np.log(1.0 / res) / np.log(res_ratio) if res_ratio < 1.0 else np.inf)
+        if k + need > self.max_iterations - 1:
+            return np.inf                 # would run out of iterations
+        return need
 
     def step(self, problem, state: AlphaState, h) -> tuple[AlphaState, StepInfo]:
         """One generalized-alpha step of size h [s] from ``state``; raises NewtonFailure if Newton fails."""
@@ -408,49 +561,49 @@ class GeneralizedAlpha:
         v_base = state.v + h * (1.0 - gamma) * state.acc
         a_base = (am * state.acc - af * state.a) / (1.0 - af)
         a_coef = (1.0 - am) / (1.0 - af)
-        # predictor: a_{n+1} = a_n
-        acc1 = (state.a - am * state.acc) / (1.0 - am)
+        acc1 = self._predict(state, h)
         q = q_base + bh2 * acc1
         lam = state.lam.copy()
 
-        key = (id(problem), n, m)
+        key = (problem, n, m)      # the problem object itself (not its id, which may be recycled)
         fac = None
         built_at = -1               # iteration at which the current matrix was evaluated (-1: previous step)
         if self.modified_newton and self._cache is not None:
             ckey, cfac, ch = self._cache
-            if ckey == key and abs(ch - h) <= H_RELATIVE_MATCH * h:
+            if ckey[0] is problem and ckey[1:] == key[1:] and abs(ch - h) <= H_RELATIVE_MATCH * h:
                 fac = cfac
         dq_prev = None
         theta = np.nan
-        eta = 1.0
+        res_ratio = np.nan
         inc = np.inf
+        R = np.empty(n + m)
+        perf = time.perf_counter
         for k in range(self.max_iterations + 1):
-            t_a = time.perf_counter()
-            acc1 = (q - q_base) / bh2
-            v = v_base + h * gamma * acc1
+            acc1 = (q - q_base) * (1.0 / bh2)
+            v = v_base + (h * gamma) * acc1
             a = a_base + a_coef * acc1
-            f, _, _ = problem.forces(q, v, t1, False)
+            t_a = perf()
+            f = problem.forces(q, v, t1, False)[0]
             Phi, Phi_q, _ = problem.constraints(q, t1)
-            f = np.asarray(f, float).reshape(n)
-            Phi = np.asarray(Phi, float).reshape(m)
+            cnt["time_residual"] += perf() - t_a
+            Phi_q = _as_sparse(Phi_q, (m, n))
             Ma = M @ a
-            cf = (Phi_q.T @ lam) if m else np.zeros(n)
+            cf = _rmatvec(Phi_q, lam, n)
             r = Ma + f + cf
-            R = np.concatenate([s * r, Phi])
-            cnt["time_residual"] += time.perf_counter() - t_a
-            if not np.all(np.isfinite(R)):
-                info.reason = "non-finite residual"
-                break
-            qscale = 1.0 + np.max(np.abs(q))
-            phi_norm = np.max(np.abs(Phi), initial=0.0)
+            R[:n] = s * r
+            R[n:] = Phi
+            qscale = 1.0 + _amax(q)
+            phi_norm = _amax(Phi)
             if fac is not None:
                 # residual relative to the force level, with the round-off floor of a = beta'(q - q_base)
-                F = (np.max(np.abs(Ma), initial=0.0) + np.max(np.abs(f), initial=0.0)
-                     + np.max(np.abs(cf), initial=0.0))
-                floor = ROUNDOFF_FACTOR * EPS * qscale / bh2 * fac.diag_scaled
-                res = np.max(np.abs(r) / (self.tol * F + floor), initial=0.0)
+                F = _amax(Ma) + _amax(f) + _amax(cf)
+                if not (F < np.inf and phi_norm < np.inf):      # also catches nan
+                    info.reason = "non-finite residual"
+                    break
+                res = _amax(r / (self.force_tol * F + qscale * fac.floor_unit))
+                res_ratio = res / info.residual_norm if 0.0 < info.residual_norm < np.inf else np.nan
                 info.residual_norm = res
-                info.force_residual = np.max(np.abs(r), initial=0.0) / F if F > 0.0 else 0.0
+                info.force_residual = _amax(r) / F if F > 0.0 else 0.0
                 info.constraint_norm = phi_norm
                 if k > 0 and inc <= self.tol and res <= 1.0 and phi_norm <= self.tol * qscale:
                     info.converged = True
@@ -458,49 +611,51 @@ class GeneralizedAlpha:
                     break
             if k == self.max_iterations:
                 info.reason = (f"no convergence in {k} iterations (increment {inc:.2e}, residual "
-                               f"{info.residual_norm:.2e}, |Phi| {phi_norm:.2e}, contraction {theta:.2f})")
+                               f"{info.residual_norm:.2e} x tolerance, |Phi| {phi_norm:.2e}, contraction {theta:.2f})")
                 break
             try:
                 if fac is None or not self.modified_newton:
                     fac = self._build(problem, q, v, lam, t1, h, M, key)
                     built_at = k
                     info.factorizations += 1
-                t_b = time.perf_counter()
-                dx = -fac.solve(R)
-                cnt["time_solve"] += time.perf_counter() - t_b
-                dq = dx[:n]
-                dnorm = np.max(np.abs(dq), initial=0.0)
+                dx = fac.solve(R, cnt)
+                dnorm = _amax(dx[:n])
                 if dq_prev is not None:
                     theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
-                    if theta > self.theta_refresh and built_at != k:
+                    # below the tolerance (or at round-off) increments say nothing about the contraction;
+                    # then only the residual's decrease can call for a refresh
+                    small = dnorm <= self.tol * qscale
+                    slow = self._remaining(np.nan if small else theta, dnorm, self.tol * qscale, res_ratio,
+                                           info.residual_norm, k) > self.refresh_iterations
+                    if slow and built_at != k:
                         # reused matrix contracts too slowly: re-evaluate at the current iterate and redo the solve
                         fac = self._build(problem, q, v, lam, t1, h, M, key)
                         built_at = k
                         info.factorizations += 1
-                        t_b = time.perf_counter()
-                        dx = -fac.solve(R)
-                        cnt["time_solve"] += time.perf_counter() - t_b
-                        dq = dx[:n]
-                        dnorm = np.max(np.abs(dq), initial=0.0)
-                        theta = np.nan
-                    if theta > THETA_DIVERGE:
+                        dx = fac.solve(R, cnt)
+                        dnorm = _amax(dx[:n])
+                        theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
+                        small = dnorm <= self.tol * qscale
+                    # divergence: increments grow and so does the residual (the first increment after the
+                    # predictor can be much smaller than the next one while the residual falls steadily)
+                    if theta > THETA_DIVERGE and not small and not res_ratio < 1.0:
                         info.reason = f"Newton diverges (contraction {theta:.2f})"
                         break
             except NewtonFailure as exc:
                 info.reason = exc.reason or str(exc)
                 break
-            if np.isfinite(theta) and theta < 1.0:
+            if theta != theta or dnorm <= max(NOISE_FACTOR * EPS, NOISE_TOL_FRACTION * self.tol) * qscale:
+                eta = 1.0                         # first increment with this matrix, or noise level
+            elif theta < 1.0:
                 eta = theta / (1.0 - theta)
-            elif np.isfinite(theta):
-                eta = np.inf          # not contracting yet: do not trust a small increment
             else:
-                eta = 1.0
+                eta = np.inf                      # not contracting (yet): a small increment proves nothing
             inc = eta * dnorm / qscale
             info.increment_norm = inc
             info.contraction = theta
             dq_prev = dnorm
-            q = q + dq
-            lam = lam + dx[n:] / s
+            q = q - dx[:n]
+            lam = lam - dx[n:] * (1.0 / s)
         if not info.converged:
             self._cache = None
             info.iterations = k
@@ -508,7 +663,7 @@ class GeneralizedAlpha:
                                 f"{info.reason}", t=state.t, h=h, reason=info.reason, info=info)
         if info.iterations > REFRESH_AFTER_ITERATIONS:
             self._cache = None        # slow convergence: start the next step with a fresh matrix
-        return AlphaState(float(t1), q, v, a, acc1, lam), info
+        return AlphaState(float(t1), q, v, a, acc1, lam, q - state.q, h), info
 
     # ------------------------------------------------------------------------------------------------------------
     def advance(self, problem, state: AlphaState, t_end, h, *, h_min=None) -> tuple[AlphaState, AdvanceStats]:
@@ -521,7 +676,8 @@ class GeneralizedAlpha:
             Accepted state at the start [s, ...].
         t_end : float
             End time [s], >= state.t.  The last step lands on it exactly; a remainder between h and 2h is split
-            into two equal steps instead of leaving a tiny last step.
+            into two equal steps instead of leaving a tiny last step.  A remainder below STEP_SLACK h (round-off
+            of the caller's time arithmetic) only relabels the state's time.
         h : float
             Nominal (maximum) step size [s].
         h_min : float, optional
@@ -551,8 +707,14 @@ class GeneralizedAlpha:
         c0 = dict(self._counters)
         t_start = time.perf_counter()
         h_cur = h
-        while state.t < t_end:
+        while True:
             remaining = t_end - state.t
+            if remaining <= STEP_SLACK * h:
+                # round-off remainder (|t_end - t| <= 1e-9 h): relabel the time instead of a degenerate step
+                if state.t != t_end:
+                    state = AlphaState(t_end, state.q, state.v, state.a, state.acc, state.lam, state.dq_last,
+                                       state.h_last)
+                break
             if remaining <= h_cur * (1.0 + STEP_SLACK):
                 t_next = t_end
             elif remaining < 2.0 * h_cur:
