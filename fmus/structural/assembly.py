@@ -25,12 +25,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
 from fmus.structural import ancf_beam, beam_mesh, rigid_hub, sections
 from fmus.structural.deployment import DeploymentProfile
 from fmus.structural.generalized_alpha import AlphaState, GeneralizedAlpha, NewtonFailure
 
 HUB_MODES = ("clamped", "free", "spin-driven")
+ROOT_JOINTS = ("paper", "clamped-section")
 SECTIONS = ("tube", "rectangle")
 STATIC_TOL = 1e-12          # relative force residual of the static pre-solve
 STATIC_MAX_ITER = 30
@@ -64,6 +66,7 @@ class StructuralConfig:
     speed: float = 0.2
     final_length: float = 7.5
     hub: str = "free"
+    root_joint: str = "clamped-section"
     hub_mass: float = 500.0
     hub_radius: float = 1.5
     hub_height: float = 2.0
@@ -88,6 +91,8 @@ class StructuralConfig:
             raise ValueError(f"boom.elements must be an integer >= 1, got {self.elements!r}")
         if self.section not in SECTIONS:
             raise ValueError(f"boom.section must be one of {SECTIONS}, got {self.section!r}")
+        if self.root_joint not in ROOT_JOINTS:
+            raise ValueError(f"boom.root_joint must be one of {ROOT_JOINTS}, got {self.root_joint!r}")
         if self.hub not in HUB_MODES:
             raise ValueError(f"effects.hub must be one of {HUB_MODES}, got {self.hub!r}")
         for key, value in [("boom.initial_length", self.initial_length), ("boom.radius", self.radius),
@@ -152,7 +157,7 @@ class _BoomProblem:
 
     # ---- time-dependent data (length and the inertia matrices), cached per time
     def _at(self, t):
-        if self._t_cache is not None and self._t_cache[0] == t:
+        if self._t_cache is not None and (self._t_cache[0] == t or not self.m.moving):
             return self._t_cache[1]
         m = self.m
         L, L_d, L_dd = m.length(t)
@@ -160,11 +165,10 @@ class _BoomProblem:
         l, l_d, l_dd = L / n, L_d / n, L_dd / n
         data = {"l": l}
         M_e, C_e, K_e = m.elements.inertia_matrices(l, l_d, l_dd)
-        M = m.mesh.assemble_matrix(M_e)
         if m.moving:
-            data["C"] = m.embed(m.mesh.assemble_matrix(C_e))
-            data["K"] = m.embed(m.mesh.assemble_matrix(K_e))
-        data["M"] = (m.embed(M) + m.M_fixed).tocsc()
+            data["C"] = m.assemble(C_e)
+            data["K"] = m.assemble(K_e)
+        data["M"] = (m.assemble(M_e) + m.M_fixed).tocsc()
         self._t_cache = (t, data)
         return data
 
@@ -192,7 +196,7 @@ class _BoomProblem:
         if m.moving:
             f += d["C"] @ v + d["K"] @ q
         if jacobian:
-            K_t = m.embed(m.mesh.assemble_matrix(dQ_e))
+            K_t = m.assemble(dQ_e)
             if m.moving:
                 K_t = K_t + d["K"]
                 C_t = d["C"]
@@ -212,37 +216,31 @@ class _BoomProblem:
     def constraints(self, q, t, lam=None):
         m = self.m
         nb0 = m.beam_slice.start
+        w = nb0 + 12                      # constraints touch only the hub and node 1: columns [0, w)
         qh = self._hub(q, t)[0]
-        q1 = q[nb0:nb0 + 12]
-        rows, cols, vals = [], [], []
-        Phi = []
-        H = None
-        lam_joint = None if lam is None else lam[-6:]
-        Pj, Jh, Jn, Hj = rigid_hub.joint_constraints(qh, q1, m.config.hub_radius, lam=lam_joint)
-        r0 = 0
-        Hrows = []
+        q1 = q[nb0:w]
+        lam_joint = None if lam is None else lam[-m.n_joint:]
+        Pj, Jh, Jn, Hj = m.joint(qh, q1, lam=lam_joint)
         if m.hub_free:
             lam_rb = None if lam is None else lam[:6]
             Pr, Jr, Hr = rigid_hub.rigid_body_constraints(qh, m.config.hub_height, lam=lam_rb)
-            Phi.append(Pr)
-            blocks = [sp.csr_matrix(Jr)]
-            r0 = 6
-        Phi.append(Pj)
-        Phi = np.concatenate(Phi)
-        J = sp.lil_matrix((m.n_constraints, m.n_coords))
-        if m.hub_free:
-            J[0:6, 0:12] = Jr
-            J[r0:r0 + 6, 0:12] = Jh
-        J[r0:r0 + 6, nb0:nb0 + 12] = Jn
-        J = J.tocsr()
+            Phi = np.concatenate([Pr, Pj])
+            block = np.zeros((m.n_constraints, 24))
+            block[:6, :12] = Jr
+            block[6:, :12] = Jh
+            block[6:, 12:] = Jn
+        else:
+            Phi = Pj
+            block = Jn
+        J = m.leading_block(block, rows=m.n_constraints)
+        H = None
         if lam is not None:
-            Hm = sp.lil_matrix((m.n_coords, m.n_coords))
             if m.hub_free:
-                Hm[0:12, 0:12] = Hr + Hj[:12, :12]
-                Hm[0:12, nb0:nb0 + 12] = Hj[:12, 12:]
-                Hm[nb0:nb0 + 12, 0:12] = Hj[12:, :12]
-            Hm[nb0:nb0 + 12, nb0:nb0 + 12] = Hm[nb0:nb0 + 12, nb0:nb0 + 12] + Hj[12:, 12:]
-            H = Hm.tocsr()
+                Hb = Hj.copy()
+                Hb[:12, :12] += Hr
+            else:
+                Hb = Hj[12:, 12:]
+            H = m.leading_block(Hb, rows=m.n_coords)
         return Phi, J, H
 
     def constraint_velocity_rhs(self, q, t):
@@ -252,7 +250,7 @@ class _BoomProblem:
         # Phi_joint(qh(t), q1): Phi_t = J_hub qh_dot
         qh, qh_d, _ = self._hub(q, t)
         nb0 = m.beam_slice.start
-        _, Jh, _, _ = rigid_hub.joint_constraints(qh, q[nb0:nb0 + 12], m.config.hub_radius)
+        _, Jh, _, _ = m.joint(qh, q[nb0:nb0 + 12])
         return -Jh @ qh_d
 
     def constraint_acceleration_rhs(self, q, v, t):
@@ -266,9 +264,9 @@ class _BoomProblem:
         gam = []
         if m.hub_free:
             gam.append(-rigid_hub.rigid_body_velocity_terms(qh, qh_d, m.config.hub_height))
-        g = -rigid_hub.joint_velocity_terms(qh, q1, qh_d, q1_d, m.config.hub_radius)
+        g = -m.joint_velocity_terms(qh, q1, qh_d, q1_d)
         if m.config.hub == "spin-driven":
-            _, Jh, _, _ = rigid_hub.joint_constraints(qh, q1, m.config.hub_radius)
+            _, Jh, _, _ = m.joint(qh, q1)
             g = g - Jh @ qh_dd
         gam.append(g)
         return np.concatenate(gam)
@@ -300,7 +298,9 @@ class BoomStructure:
         off = 12 if self.hub_free else 0
         self.beam_slice = slice(off, off + nb)
         self.n_coords = off + nb
-        self.n_constraints = 12 if self.hub_free else 6
+        self.section_clamp = c.root_joint == "clamped-section"
+        self.n_joint = 8 if self.section_clamp else 6
+        self.n_constraints = self.n_joint + (6 if self.hub_free else 0)
         tip0 = off + 12 * n
         self.tip_slice = slice(tip0, tip0 + 3)
         self.qh0 = rigid_hub.initial_hub_coordinates(c.hub_height)
@@ -312,9 +312,10 @@ class BoomStructure:
             Mf[tip0 + i, tip0 + i] = c.tip_mass
         self.M_fixed = Mf.tocsr()
         self.zero = sp.csr_matrix((self.n_coords, self.n_coords))
-        self._embed_P = sp.eye(self.n_coords, nb, k=-off, format="csr") if off else None
+        self._setup_pattern()
         self.integrator = GeneralizedAlpha(c.spectral_radius, tol=c.newton_tolerance,
                                            max_iterations=c.max_newton_iterations)
+        self._block_patterns = {}
         self.problem = _BoomProblem(self)
 
     # ---- helpers
@@ -322,12 +323,50 @@ class BoomStructure:
         """(L, L_dot, L_ddot) at time t [m, m/s, m/s2]."""
         return self.profile(t)
 
-    def embed(self, A_beam):
-        """Place a beam-sized matrix into the system matrix (hub rows/columns zero)."""
-        if self._embed_P is None:
-            return A_beam.tocsr()
-        P = self._embed_P
-        return (P @ A_beam @ P.T).tocsr()
+    def assemble(self, m_e):
+        """Sum element matrices (n, 24, 24) into a system-sized CSC matrix (hub rows and columns empty)."""
+        data = np.bincount(self._slot, weights=np.asarray(m_e, dtype=float).ravel(), minlength=self._nnz)
+        return sp.csc_matrix((data, self._indices, self._indptr), shape=(self.n_coords, self.n_coords))
+
+    def _setup_pattern(self):
+        """CSC pattern of the assembled element matrices in system numbering (computed once)."""
+        n, N = self.config.elements, self.n_coords
+        dofs = self.beam_slice.start + 12 * np.arange(n)[:, None] + np.arange(24)[None, :]
+        rows = np.broadcast_to(dofs[:, :, None], (n, 24, 24)).ravel()
+        cols = np.broadcast_to(dofs[:, None, :], (n, 24, 24)).ravel()
+        uniq, self._slot = np.unique(cols.astype(np.int64) * N + rows, return_inverse=True)
+        self._indices = (uniq % N).astype(np.int32)
+        self._indptr = np.searchsorted(uniq // N, np.arange(N + 1)).astype(np.int32)
+        self._nnz = len(uniq)
+
+    def joint(self, qh, q1, lam=None):
+        """Beam-hub joint rows: Eq. (30), plus the two section-clamp rows unless boom.root_joint = "paper"."""
+        if not self.section_clamp:
+            return rigid_hub.joint_constraints(qh, q1, self.config.hub_radius, lam=lam)
+        la, lb = (None, None) if lam is None else (lam[:6], lam[6:])
+        P1, Jh1, Jn1, H1 = rigid_hub.joint_constraints(qh, q1, self.config.hub_radius, lam=la)
+        P2, Jh2, Jn2, H2 = rigid_hub.section_clamp_constraints(qh, q1, lam=lb)
+        H = None if lam is None else H1 + H2
+        return np.concatenate([P1, P2]), np.vstack([Jh1, Jh2]), np.vstack([Jn1, Jn2]), H
+
+    def joint_velocity_terms(self, qh, q1, qh_d, q1_d):
+        """(Phi_q w)_q w of the joint rows."""
+        g = rigid_hub.joint_velocity_terms(qh, q1, qh_d, q1_d, self.config.hub_radius)
+        if self.section_clamp:
+            g = np.concatenate([g, rigid_hub.section_clamp_velocity_terms(qh_d, q1_d)])
+        return g
+
+    def leading_block(self, block, rows):
+        """Sparse (rows x n_coords) matrix whose only non-zeros are the dense block in its top-left corner."""
+        r, w = block.shape
+        key = (rows, r, w)
+        pattern = self._block_patterns.get(key)
+        if pattern is None:
+            indptr = np.concatenate([np.arange(0, r * w + 1, w), np.full(rows - r, r * w)])
+            pattern = (np.tile(np.arange(w), r), indptr)
+            self._block_patterns[key] = pattern
+        indices, indptr = pattern
+        return sp.csr_matrix((np.ascontiguousarray(block).ravel(), indices, indptr), shape=(rows, self.n_coords))
 
     def _neutral_inputs(self):
         T = np.full(self.n_nodes, self.config.reference_temperature)
@@ -359,8 +398,13 @@ class BoomStructure:
         root = 0.5 * (qh[0:3] + qh[3:6]) + self.config.hub_radius * u
         return root, u, v, w
 
-    def _static_deflection(self, qb_straight, root_dofs_fixed, L, P_dir):
-        """Static shape under a tip force P along P_dir giving the requested tip deflection."""
+    def _static_deflection(self, qb_straight, qh, L, P_dir):
+        """Static shape under a tip force along P_dir giving the requested tip deflection.
+
+        Equilibrium Q(q) - F = -Phi_q^T lam with the real joint (Eq. 30) to the hub held at its start
+        placement, so the root gradients r_y1, r_z1 stretch and shear as they will in the dynamics; the
+        tip force is found by secant iteration on the tip deflection.
+        """
         c = self.config
         target = c.initial_tip_deflection
         if target == 0.0:
@@ -368,24 +412,30 @@ class BoomStructure:
         n = c.elements
         l = L / n
         nb = qb_straight.size
-        free = np.setdiff1d(np.arange(nb), root_dofs_fixed)
-        root = qb_straight[0:3]
         tip = slice(12 * n, 12 * n + 3)
 
         def solve(P, q):
             f_ext = np.zeros(nb)
             f_ext[tip] = P * P_dir
+            lam = np.zeros(self.n_joint)
+            scale = max(abs(P), 1e-300)
             for _ in range(STATIC_MAX_ITER):
                 Q_e, dQ_e = self.elements.elastic_forces(self.mesh.gather(q), l, jacobian=True)
+                Phi, _, Jn, H = self.joint(qh, q[:12], lam=lam)
                 r = self.mesh.scatter_vector(Q_e) - f_ext
-                K = self.mesh.assemble_matrix(dQ_e).tocsc()[free][:, free]
-                dq = sp.linalg.spsolve(K.tocsc(), -r[free])
-                q = q.copy()
-                q[free] += dq
-                scale = max(np.linalg.norm(f_ext), 1e-300)
-                if np.linalg.norm(r[free]) <= STATIC_TOL * scale and np.linalg.norm(dq) < 1e-14 * (1 + np.linalg.norm(q)):
+                r[:12] += Jn.T @ lam
+                K = self.mesh.assemble_matrix(dQ_e).tolil()
+                K[:12, :12] = K[:12, :12] + H[12:, 12:]
+                Jfull = sp.lil_matrix((self.n_joint, nb))
+                Jfull[:, :12] = Jn
+                A = sp.bmat([[K.tocsc(), Jfull.T.tocsc()], [Jfull.tocsc(), None]], format="csc")
+                dx = sp.linalg.spsolve(A, -np.concatenate([r, Phi]))
+                q = q + dx[:nb]
+                lam = lam + dx[nb:]
+                if (np.linalg.norm(r) <= STATIC_TOL * scale
+                        and np.linalg.norm(dx[:nb]) < 1e-14 * (1 + np.linalg.norm(q))):
                     break
-            return q, float(P_dir @ (q[tip] - root))
+            return q, float(P_dir @ (q[tip] - q[0:3]))
 
         EI = c.youngs_modulus * (self.section.I_yy if abs(P_dir[2]) >= abs(P_dir[1]) else self.section.I_zz)
         P0 = 3.0 * EI * target / L**3
@@ -427,8 +477,7 @@ class BoomStructure:
         qh = self.qh0.copy()
         root, u, v, w = self._root_frame(qh)
         qb = self.mesh.reference_configuration(L, root=root, axis=u, y_axis=v)
-        root_fixed = np.arange(0, 12)   # clamp node 1 fully for the pre-solve only
-        qb = self._static_deflection(qb, root_fixed, L, w)
+        qb = self._static_deflection(qb, qh, L, w)
         qd_b = self._frozen_shape_velocity(qb, L, L_d)
         q = np.zeros(self.n_coords)
         qd = np.zeros(self.n_coords)

@@ -180,7 +180,9 @@ def joint_constraints(qh, q1, radius, lam=None):
     """
     qh = _vec("qh", qh, 12)
     q1 = _vec("q1", q1, 12)
-    R = _check_positive("hub.radius", radius)
+    R = float(radius)
+    if not (np.isfinite(R) and R >= 0.0):
+        raise ValueError(f"hub.radius must be a finite number >= 0, got {radius!r}")
     d = qh[RJ] - qh[RI]
     rx, ry = q1[RX1], q1[RY1]
     Phi = np.concatenate([q1[R1] - 0.5 * (qh[RI] + qh[RJ]) - R * qh[U], [rx @ d, ry @ d, rx @ qh[V]]])
@@ -208,6 +210,47 @@ def joint_constraints(qh, q1, radius, lam=None):
         H = (lam[3] * (RX.T @ D + D.T @ RX) + lam[4] * (RY.T @ D + D.T @ RY)
              + lam[5] * (RX.T @ Vs + Vs.T @ RX))
     return Phi, Jh, Jn, H
+
+
+def section_clamp_constraints(qh, q1, lam=None):
+    """Two extra root constraints that hold the root cross-section perpendicular to the hub's u axis.
+
+    Phi = [r_y1 . u, r_z1 . u].  Eq. (30) leaves the root section free to shear (r_z1 may tilt towards
+    u while r_x1 stays along u); the bending moment at the root then has to build up through the shear
+    over a length sqrt(EI / GA) (1.1 cm for the Table-1 tube), which softens the root once elements are
+    that short.  With these two rows the root is an Euler-Bernoulli clamp (no root shear) [I].
+
+    Returns
+    -------
+    Phi : ndarray (2,)
+    J_hub, J_node : ndarray (2, 12)
+    H : ndarray (24, 24) or None
+        d(Phi_q^T lam)/d[qh, q1] when lam is given.
+    """
+    qh = _vec("qh", qh, 12)
+    q1 = _vec("q1", q1, 12)
+    u = qh[U]
+    Phi = np.array([q1[RY1] @ u, q1[RZ1] @ u])
+    Jh = np.zeros((2, 12))
+    Jn = np.zeros((2, 12))
+    Jh[0, U], Jn[0, RY1] = q1[RY1], u
+    Jh[1, U], Jn[1, RZ1] = q1[RZ1], u
+    H = None
+    if lam is not None:
+        lam = _vec("lam", lam, 2)
+        H = np.zeros((24, 24))
+        for k, blk in ((0, RY1), (1, RZ1)):
+            rows = slice(12 + blk.start, 12 + blk.stop)
+            H[U, rows] += lam[k] * I3
+            H[rows, U] += lam[k] * I3
+    return Phi, Jh, Jn, H
+
+
+def section_clamp_velocity_terms(qh_dot, q1_dot):
+    """(Phi_q w)_q w of section_clamp_constraints for w = [qh_dot, q1_dot] (2,): 2 r_y1'.u', 2 r_z1'.u'."""
+    wh = _vec("qh_dot", qh_dot, 12)
+    w1 = _vec("q1_dot", q1_dot, 12)
+    return 2.0 * np.array([w1[RY1] @ wh[U], w1[RZ1] @ wh[U]])
 
 
 def joint_velocity_terms(qh, q1, qh_dot, q1_dot, radius=None):
