@@ -311,6 +311,7 @@ class BoomStructure:
         for i in range(3):
             Mf[tip0 + i, tip0 + i] = c.tip_mass
         self.M_fixed = Mf.tocsr()
+        self._hub_mass = rigid_hub.mass_matrix(c.hub_mass, c.hub_radius)
         self.zero = sp.csr_matrix((self.n_coords, self.n_coords))
         self._setup_pattern()
         self.integrator = GeneralizedAlpha(c.spectral_radius, tol=c.newton_tolerance,
@@ -541,7 +542,7 @@ class BoomStructure:
         L, L_d, _ = self.length(a.t)
         angle_unsigned, angle_planar = rigid_hub.attitude_angle(qh, c.hub_height)
         angle = angle_planar if c.spin_rate == 0.0 else angle_unsigned
-        Phi, _, _ = self.problem.constraints(a.q, a.t)
+        Phi = self.constraint_values(a.q, a.t)
         return {
             "rz": nodes[:, 3].copy(),
             "tip_deflection_y": float(d[1]),
@@ -557,19 +558,38 @@ class BoomStructure:
             "rejected_steps": int(state.rejected_steps),
         }
 
+    def constraint_values(self, q, t):
+        """Phi(q, t) of all constraints, without Jacobians (for the output residual)."""
+        nb0 = self.beam_slice.start
+        qh = self.problem._hub(q, t)[0]
+        Phi = self.joint(qh, q[nb0:nb0 + 12])[0]
+        if self.hub_free:
+            Phi = np.concatenate([rigid_hub.rigid_body_constraints(qh, self.config.hub_height)[0], Phi])
+        return Phi
+
     def kinetic_energy(self, state) -> float:
-        """Material kinetic energy of boom (including the mesh motion), tip mass and hub [J]."""
+        """Material kinetic energy of boom (including the mesh motion), tip mass and hub [J].
+
+        Boom: T = 1/2 qd^T M qd + qd^T G1 q + 1/2 q^T G2 q with the element velocity matrices (scalar 8 x 8
+        factors, so no quadrature at run time); equal to 1/2 int rho |N qd + N_dot q|^2 dV.
+        """
         c = self.config
         a = state.alpha
         n = c.elements
-        L, L_d, _ = self.length(a.t)
+        L, L_d, L_dd = self.length(a.t)
+        l, l_d = L / n, L_d / n
         qb, vb = a.q[self.beam_slice], a.v[self.beam_slice]
-        T = 0.0
-        _, vel, mass = self.elements.material_points(self.mesh.gather(qb), self.mesh.gather(vb), L / n, L_d / n)
-        T += 0.5 * float(np.sum(mass * np.sum(vel**2, axis=1)))
+        E = self.mesh.gather(qb).reshape(n, 8, 3)
+        Ed = self.mesh.gather(vb).reshape(n, 8, 3)
+        M8 = self.elements.inertia_matrices(l, l_d, L_dd / n, scalar=True)[0]
+        T = 0.5 * float(np.einsum("nai,nab,nbi->", Ed, M8, Ed))
+        if self.moving and l_d != 0.0:
+            G1, G2 = self.elements.velocity_matrices(l, l_d, scalar=True)
+            T += float(np.einsum("nai,nab,nbi->", Ed, G1, E)) + 0.5 * float(np.einsum("nai,nab,nbi->", E, G2, E))
         T += 0.5 * c.tip_mass * float(vb[12 * n:12 * n + 3] @ vb[12 * n:12 * n + 3])
-        qh, qh_d = self.hub_coordinates(state)
-        T += 0.5 * float(qh_d @ rigid_hub.mass_matrix(c.hub_mass, c.hub_radius) @ qh_d) if c.hub != "clamped" else 0.0
+        if c.hub != "clamped":
+            qh, qh_d = self.hub_coordinates(state)
+            T += 0.5 * float(qh_d @ self._hub_mass @ qh_d)
         return T
 
     def momentum(self, state):
