@@ -14,10 +14,16 @@ end up sharing whichever copy was imported first. In the repository (tests, buil
 
 Error reporting, as measured with pythonfmu 0.7.0 through fmpy 0.3.32:
 
-- A Python exception raised in any callback (setter, ``exit_initialization_mode``, ``do_step``, state hooks)
-  reaches the host as **fmi2Fatal (4)**, never fmi2Error (3). The log message is "Fatal py exception encountered:
-  [<call>] <repr(exception)>". The pythonfmu C layer has no path from Python to fmi2Error. After such a call the
-  instance keeps working, and the process survives.
+- A Python exception raised in any callback (setter, getter, ``exit_initialization_mode``, ``do_step``, state
+  hooks) reaches the host as **fmi2Fatal (4)**, never fmi2Error (3). The log message is "Fatal py exception
+  encountered: [<call>] <repr(exception)>". The pythonfmu C layer has no path from Python to fmi2Error.
+- On such an exception the C layer also runs ``cleanPyObject()``. That drops one reference each to the slave
+  class, the instance and its log queue, and the layer then keeps using all three. Measured: the refcounts fall
+  by one per exception, and after two or three the process segfaults in the garbage collector, so the host
+  crashes. ``_fmi_entry`` wraps every entry point and gives those three objects one reference back before
+  the exception leaves. The instance then stays usable, and the host survives. The static state
+  (de)serialisers cannot know their instance, so they never raise. Exceptions in ``__init__`` need no such
+  care (measured: no reference is lost).
 - ``do_step`` returning False reaches the host as **fmi2Discard (2)**, with fmi2LastSuccessfulTime = start of the step.
 
 So bad values raise ``ValueError`` whose message names the FMI variable (the scene key) and the value. This is
@@ -29,12 +35,15 @@ retry with a smaller step.
 from __future__ import annotations
 
 import copy
+import ctypes
+import functools
 import hashlib
+import importlib
 import json
 import math
 import pickle
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -45,6 +54,7 @@ from pythonfmu.enums import Fmi2Status
 BUILD_INFO_FILE = "boomsim_build.json"   # written into resources/ by build_fmus.py
 DEFAULT_ELEMENTS = 10                    # paper: 10 elements for Figs. 3, 4 and section 4
 STATE_FORMAT = 1                         # bump when the layout of the saved FMU state changes
+TIME_TOL = 1e-9                          # relative mismatch allowed between the host's time and the state's time
 
 #: Node-array shapes, as functions of the element count n.
 SHAPES: dict[str, Callable[[int], tuple[int, ...]]] = {
@@ -61,6 +71,7 @@ class Parameter:
 
     ``field`` names the kernel config field that receives ``to_kernel(value)``. ``field=None`` means the wrapper
     uses the value itself. The FMI type follows the default (bool, int, float or str). ``choices`` restricts strings.
+    Reals must be finite unless ``finite=False``, which admits +-inf but never NaN.
     """
 
     name: str
@@ -70,6 +81,7 @@ class Parameter:
     field: str | None = None
     to_kernel: Callable[[Any], Any] | None = None
     choices: tuple[str, ...] = ()
+    finite: bool = True
 
 
 @dataclass(frozen=True)
@@ -98,6 +110,74 @@ class Output:
     scale: float = 1.0
 
 
+RPM = 2.0 * math.pi / 60.0   # rad/s per rpm
+
+#: Every FMU parameter, keyed by its scene key. Defaults: Table 1 and sections 3-4 of the paper (Shen, Li, Liu, Hu);
+#: solver settings from THEORY_NOTES (c), (e) where the kernels do not set them. Each wrapper picks the ones its
+#: kernel uses with ``parameter(name, field=...)``, so two FMUs that share a key share its default and unit.
+CATALOGUE: dict[str, Parameter] = {p.name: p for p in (
+    Parameter("boom.elements", DEFAULT_ELEMENTS, "-", "Number of boom elements n; fixed when the FMU is built"),
+    Parameter("boom.initial_length", 0.1, "m", "Boom length L(0) (section 4)"),
+    Parameter("boom.tip_mass", 1.5, "kg", "Tip mass (section 4)"),
+    Parameter("boom.initial_tip_deflection", 1.0e-3, "m", "Initial tip z-deflection in the hub frame (section 4)"),
+    Parameter("boom.section", "tube", "-", "Cross-section: 'tube' (Table 1) or 'rectangle' (section 3)",
+              choices=("tube", "rectangle")),
+    Parameter("boom.radius", 9.53e-3, "m", "Tube mid-wall radius R (Table 1)"),
+    Parameter("boom.thickness", 2.03e-4, "m", "Tube wall thickness h (Table 1)"),
+    Parameter("boom.width", 0.154, "m", "Rectangle width, y direction (section 3 beam, A = 1.4661e-3 m2)"),
+    Parameter("boom.height", 9.52e-3, "m", "Rectangle height, z direction (section 3 beam, I = 1.1073e-8 m4)"),
+    Parameter("boom.youngs_modulus", 152.18e9, "Pa", "Young's modulus E (Table 1)"),
+    Parameter("boom.poisson_ratio", 0.3, "-", "Poisson's ratio nu (Table 1)"),
+    Parameter("boom.density", 8026.0, "kg/m3", "Mass density rho (Table 1)"),
+    Parameter("boom.specific_heat", 502.0, "J/(kg K)", "Specific heat c (Table 1)"),
+    Parameter("boom.conductivity_axial", 16.6, "W/(m K)", "Axial thermal conductivity k_x (Table 1)"),
+    Parameter("boom.conductivity_circumferential", 16.6, "W/(m K)",
+              "Circumferential thermal conductivity k_phi (Table 1)"),
+    Parameter("boom.absorptivity", 0.5, "-", "Solar absorptivity alpha_s (Table 1)"),
+    Parameter("boom.emissivity", 0.13, "-", "Emissivity epsilon_T (Table 1)"),
+    Parameter("boom.expansion_coefficient", 1.69e-5, "1/K", "Thermal expansion coefficient alpha_T (Table 1)"),
+    Parameter("effects.deployment", True, "-", "Deploy the boom along the length programme of Fig. 5"),
+    Parameter("effects.hub", "free", "-", "Hub model: 'clamped', 'free' or 'spin-driven'",
+              choices=("clamped", "free", "spin-driven")),
+    Parameter("effects.heating", "coupled", "-",
+              "Heating: 'off' assembles no thermal force; 'coupled', 'one-way', 'prescribed' take T0, T1, T2 inputs",
+              choices=("off", "coupled", "one-way", "prescribed")),
+    Parameter("deployment.acceleration", 0.1, "m/s2", "Ramp acceleration of the deployment (Fig. 5)"),
+    Parameter("deployment.speed", 0.2, "m/s", "Cruise deployment speed (Fig. 5)"),
+    Parameter("deployment.final_length", 7.5, "m", "Boom length after deployment (section 4)"),
+    Parameter("hub.mass", 500.0, "kg", "Hub mass (section 4)"),
+    Parameter("hub.radius", 1.5, "m", "Hub radius (section 4)"),
+    Parameter("hub.height", 2.0, "m", "Hub height (section 4)"),
+    Parameter("hub.spin_rate_rpm", 0.0, "rpm", "Initial spin rate of the hub about its axis (Figs. 6-9: 0 or 3)"),
+    Parameter("heating.solar_flux", 1350.0, "W/m2", "Solar heat flux S0 (Table 1)"),
+    Parameter("heating.incidence_deg", 0.0, "deg",
+              "Signed solar incidence angle beta from the -z axis (Figs. 7, 10: 0 or 80)"),
+    Parameter("heating.sun_on_time", 0.0, "s", "Time at which the sunlight switches on"),
+    Parameter("heating.initial_temperature", 290.0, "K", "Initial boom temperature (section 4)"),
+    Parameter("heating.root_temperature", 290.0, "K", "Temperature held at the hub joint, node 1 (section 2.2)"),
+    Parameter("heating.prescribed_T0", 290.0, "K", "Prescribed average temperature T0 of the prescribed FMU"),
+    Parameter("heating.prescribed_T1", 0.0, "K", "Prescribed perturbation temperature T1 of the prescribed FMU"),
+    Parameter("solver.time_step", 0.01, "s", "Generalized-alpha time step h"),
+    Parameter("solver.spectral_radius", 0.8, "-", "Generalized-alpha spectral radius at infinity rho_inf"),
+    Parameter("solver.newton_tolerance", 1.0e-10, "-", "Newton tolerance on the scaled increment"),
+    Parameter("solver.max_newton_iterations", 15, "-", "Newton iterations per step before the step is cut"),
+    Parameter("solver.thermal_theta", 1.4, "-", "Wilson-theta parameter of the thermal integrator"),
+    Parameter("solver.thermal_max_step", 1.0, "s", "Longest thermal sub-step"),
+    Parameter("boom.root_joint", "clamped-section", "-",
+              "Beam-hub joint: 'paper' (Eq. 30 only; the root section may shear) or 'clamped-section' (Eq. 30 plus "
+              "r_y1.u = r_z1.u = 0: an Euler-Bernoulli clamp)", choices=("paper", "clamped-section")),
+    Parameter("solver.thermal_tolerance", 0.05, "K",
+              "Largest change of T0, T1, T2 (and departure from linear extrapolation) per thermal sub-step; "
+              "inf disables the step control", finite=False),
+)}
+
+
+def parameter(name: str, field: str | None = None, to_kernel: Callable[[Any], Any] | None = None,
+              **overrides) -> Parameter:
+    """The catalogue entry for ``name``, routed to kernel config ``field`` (optionally converted)."""
+    return replace(CATALOGUE[name], field=field, to_kernel=to_kernel, **overrides)
+
+
 def _labels(shape: tuple[int, ...]):
     """Yield (numpy index, FMI subscript such as '[3,2]') for every entry of an array of this shape."""
     for idx in np.ndindex(*shape):
@@ -119,6 +199,18 @@ def file_sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _fmi_entry(method):
+    """Wrap a method the pythonfmu C layer calls, so that an exception leaving it does not corrupt the process."""
+    @functools.wraps(method)
+    def entry(self, *args):
+        try:
+            return method(self, *args)
+        except BaseException:
+            self._balance_pythonfmu_cleanup()
+            raise
+    return entry
+
+
 class BoomFmuBase(Fmi2Slave):
     """Co-simulation slave around one boomsim kernel. Subclasses fill in the tables and the two hooks."""
 
@@ -128,9 +220,11 @@ class BoomFmuBase(Fmi2Slave):
     INPUTS: tuple[Input, ...] = ()
     OUTPUTS: tuple[Output, ...] = ()
     SOLVER_ERRORS: tuple[type[BaseException], ...] = ()
+    kernel_time: Callable[[Any], float] | None = None   # time of a kernel state [s], checked in do_step
 
     def __init__(self, **kwargs):
         elements = kwargs.pop("elements", None)   # direct use from Python; inside an FMU the build record decides
+        self._in_pythonfmu = "logger" in kwargs     # only the pythonfmu C layer passes logger=
         super().__init__(**kwargs)
         self.modelName = self.MODEL_NAME
         self.build_info = read_build_info(self.resources)
@@ -171,6 +265,25 @@ class BoomFmuBase(Fmi2Slave):
                 value = par[p.name]
                 out[p.field] = p.to_kernel(value) if p.to_kernel is not None else value
         return out
+
+    # ------------------------------------------------------------------ FMI entry points (see _fmi_entry)
+    def _balance_pythonfmu_cleanup(self):
+        """Give the class, the instance and the log queue the reference that pythonfmu's cleanPyObject() drops."""
+        if self._in_pythonfmu:
+            for obj in (type(self), self, self.log_queue):
+                ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
+    set_real = _fmi_entry(Fmi2Slave.set_real)
+    set_integer = _fmi_entry(Fmi2Slave.set_integer)
+    set_boolean = _fmi_entry(Fmi2Slave.set_boolean)
+    set_string = _fmi_entry(Fmi2Slave.set_string)
+    get_real = _fmi_entry(Fmi2Slave.get_real)
+    get_integer = _fmi_entry(Fmi2Slave.get_integer)
+    get_boolean = _fmi_entry(Fmi2Slave.get_boolean)
+    get_string = _fmi_entry(Fmi2Slave.get_string)
+    setup_experiment = _fmi_entry(Fmi2Slave.setup_experiment)
+    enter_initialization_mode = _fmi_entry(Fmi2Slave.enter_initialization_mode)
+    terminate = _fmi_entry(Fmi2Slave.terminate)
 
     # ------------------------------------------------------------------ registration
     def _register_parameter(self, p: Parameter):
@@ -231,8 +344,8 @@ class BoomFmuBase(Fmi2Slave):
                                  f"{self.elements} elements, got {value!r} (rebuild with build_fmus.py --elements)")
         elif isinstance(p.default, float):
             value = float(value)
-            if not math.isfinite(value):
-                raise ValueError(f"{p.name} must be a finite number, got {value!r}")
+            if math.isnan(value) or (p.finite and not math.isfinite(value)):
+                raise ValueError(f"{p.name} must be a {'finite ' if p.finite else ''}number, got {value!r}")
         else:
             value = str(value)
             if p.choices and value not in p.choices:
@@ -278,16 +391,23 @@ class BoomFmuBase(Fmi2Slave):
                                  f"expected {self._outputs[spec.name].shape}")
             self._outputs[spec.name] = value.astype(int) if spec.integer else value.astype(float)
 
+    @_fmi_entry
     def exit_initialization_mode(self):
         self._ensure_model()
         self._initialized = True
 
+    @_fmi_entry
     def do_step(self, current_time: float, step_size: float) -> bool:
         if not (math.isfinite(step_size) and step_size > 0.0):
             raise ValueError(f"communicationStepSize must be a finite number > 0 s, got {step_size!r}")
         self._ensure_model()
         self._initialized = True
         t_end = current_time + step_size
+        if self.kernel_time is not None:
+            t_state = float(self.kernel_time(self.state))
+            if abs(t_state - current_time) > TIME_TOL * max(1.0, abs(current_time)):
+                raise ValueError(f"currentCommunicationPoint = {current_time!r} s, but the FMU state is at "
+                                 f"t = {t_state!r} s (restore the matching FMU state first)")
         kernel_inputs = self._kernel_inputs({name: self._effective_input(name).copy() for name in self._inputs})
         try:
             state = self.model.advance(self.state, t_end, kernel_inputs)
@@ -300,7 +420,17 @@ class BoomFmuBase(Fmi2Slave):
         return True
 
     # ------------------------------------------------------------------ FMU state (whole solver state)
+    def _reset_solver_caches(self):
+        """Drop solver caches that live outside the kernel state (hook; called when a state is saved or restored).
+
+        A cache that carries over between steps (e.g. a modified-Newton factorisation) steers the iterates. If it
+        survived a save but not a restore, stepping from a restored state would differ from stepping on from the
+        saved one at the solver-tolerance level. Resetting it at both points makes a rollback exact.
+        """
+
+    @_fmi_entry
     def _get_fmu_state(self) -> dict:
+        self._reset_solver_caches()
         return {
             "format": STATE_FORMAT,
             "model": self.MODEL_NAME,
@@ -312,12 +442,16 @@ class BoomFmuBase(Fmi2Slave):
             "kernel": copy.deepcopy(self.state) if self._initialized else None,
         }
 
+    @_fmi_entry
     def _set_fmu_state(self, state: dict):
+        if isinstance(state, dict) and "error" in state:
+            raise ValueError(state["error"])
         if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
             raise ValueError(f"FMU state: unknown format {state.get('format') if isinstance(state, dict) else state!r}")
         if state["model"] != self.MODEL_NAME or state["elements"] != self.elements:
             raise ValueError(f"FMU state belongs to {state['model']} with {state['elements']} elements, "
                              f"not to {self.MODEL_NAME} with {self.elements}")
+        self._reset_solver_caches()
         self._par = dict(state["parameters"])
         for k in self._inputs:
             self._inputs[k] = state["inputs"][k].copy()
@@ -326,6 +460,7 @@ class BoomFmuBase(Fmi2Slave):
             self._initialized = False        # lets _ensure_model rebuild if the parameters differ
             self._ensure_model()
             self.state = copy.deepcopy(state["kernel"])
+            self._reset_solver_caches()
             self._refresh_outputs()
             self._initialized = True
         else:
@@ -334,28 +469,138 @@ class BoomFmuBase(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception as err:   # never raise here (see the module docstring); setting it back reports this
+            return pickle.dumps({"error": f"FMU state: could not be serialized: {err!r}"})
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes) -> dict:
-        return pickle.loads(state)
+        try:
+            return pickle.loads(state)
+        except Exception as err:   # never raise here; _set_fmu_state raises with this message
+            return {"error": f"FMU state: {len(state)} bytes could not be deserialized: {err!r}"}
 
     # ------------------------------------------------------------------ shipped-kernel check
     def _check_kernel_files(self):
-        """Warn when the kernel package already imported in this process is not the one shipped in this FMU.
+        """Log a warning if the code in use is not the code this FMU shipped (see adopt_kernel).
 
-        Two FMUs that ship the same package (BoomThermal and BoomThermalQuasiSteady both ship fmus.thermal)
-        share the copy imported first. That is harmless only if both were built from the same sources.
+        Python modules are shared per name across a process. So a second build of the same FMU runs the wrapper
+        of the build loaded first, and FMUs that ship the same kernel package run the copy imported first.
         """
-        shipped = self.build_info.get("kernel_files", {})
-        package = sys.modules.get(self.KERNEL_PACKAGE)
-        if not shipped or package is None or getattr(package, "__file__", None) is None:
+        if not self.build_info:
             return
-        loaded_dir = Path(package.__file__).parent
-        differing = [name for name, digest in shipped.items()
-                     if not (loaded_dir / name).is_file() or file_sha256(loaded_dir / name) != digest]
-        if differing:
-            self.log(f"{self.MODEL_NAME}: {self.KERNEL_PACKAGE} was imported from {loaded_dir}, whose "
-                     f"{', '.join(differing)} differ from the files shipped in this FMU (source hash "
-                     f"{self.build_info.get('source_hash', '?')[:12]}); the loaded copy is used.",
-                     Fmi2Status.warning)
+        own = self.build_info.get("source_hash", "?")
+        if MODULE_BUILD and MODULE_BUILD.get("source_hash") != own:
+            self.log(f"{self.MODEL_NAME}: the wrapper modules in use come from another build of this FMU "
+                     f"(source hash {MODULE_BUILD.get('source_hash', '?')[:12]}, this one {own[:12]}); "
+                     f"that code is used", Fmi2Status.warning)
+        mismatch = adopt_kernel(Path(self.resources))
+        if mismatch:
+            self.log(f"{self.MODEL_NAME}: {mismatch}", Fmi2Status.warning)
+
+
+def adopt_kernel(resources: Path) -> str:
+    """Inside an FMU (at import of the support module and for every instance): share the kernel package safely.
+
+    Two FMUs that ship the same package (BoomThermal and BoomThermalQuasiSteady both ship fmus.thermal) share
+    the copy imported first. The folder of that copy may be gone (fmpy's simulate_fmu deletes its extraction
+    when it finishes), so this FMU's own copy is appended to the package's ``__path__``, and submodules that
+    nobody has imported yet are found there. The SHA-256 of the files of the copy in use is recorded on the
+    package. Returns a warning if this FMU shipped different files, else "".
+    """
+    info = read_build_info(str(resources))
+    name, shipped = info.get("kernel_package"), info.get("kernel_files", {})
+    if not name:
+        return ""
+    already = name in sys.modules
+    package = importlib.import_module(name)
+    record = getattr(package, "__boomsim_kernel_files__", None)
+    if record is None:
+        if already:   # imported from outside any boomsim FMU (e.g. the repository): hash the files on disk
+            folder = Path(package.__file__).parent
+            record = {f: file_sha256(folder / f) for f in shipped if (folder / f).is_file()}
+        else:
+            record = dict(shipped)
+        package.__boomsim_kernel_files__ = record
+    own = str(Path(resources, *name.split(".")))
+    if own not in package.__path__:
+        package.__path__.append(own)
+    differing = sorted(f for f, digest in shipped.items() if record.get(f) != digest)
+    if not differing:
+        return ""
+    return (f"{name} in this process is not the copy shipped in this FMU ({', '.join(differing)} differ; this "
+            f"FMU's source hash {info.get('source_hash', '?')[:12]}); the copy imported first is used")
+
+
+#: The build record next to this file: set when this module is the per-FMU copy inside an FMU. The copy then
+#: adopts the kernel package before the wrapper imports it; every instance checks again (_check_kernel_files).
+MODULE_BUILD = read_build_info(str(Path(__file__).parent))
+if MODULE_BUILD:
+    adopt_kernel(Path(__file__).parent)
+
+
+# ---------------------------------------------------------------------- the thermal interface
+#: Inputs and outputs of every thermal FMU (BoomThermal and its alternatives): the contract with the structural FMU.
+THERMAL_INPUTS = (
+    Input("rz", "nodes3", (0.0, 0.0, 1.0), "1",
+          "Slope vector r_z of the cross-section at node k, global frame, from the structural FMU (Eq. 33)"),
+    Input("boom_length", "scalar", None, "m",
+          "Current boom length L(t); until the host sets it, it equals boom.initial_length",
+          follows="boom.initial_length"),
+    Input("boom_length_rate", "scalar", 0.0, "m/s", "Deployment speed dL/dt"),
+)
+THERMAL_OUTPUTS = (
+    Output("T0", "T0", "nodes", "K", "Average temperature T^(0) at node k (Eq. 36)"),
+    Output("T1", "T1", "nodes", "K", "Perturbation temperature T^(1) (sin phi, sun side +z) at node k (Eq. 36)"),
+    Output("T2", "T2", "nodes", "K", "Perturbation temperature T^(2) (cos phi) at node k (Eq. 36)"),
+    Output("shadowed_nodes", "shadowed_nodes", "scalar", "-",
+           "Number of nodes whose sunlit face turned away from the sun (S clamped to 0)", integer=True),
+)
+
+
+#: Scene key -> (field of tube_heat.ThermalConfig or alternatives.PrescribedConfig, conversion to kernel units).
+THERMAL_ROUTES: dict[str, tuple[str, Callable[[Any], Any] | None]] = {
+    "boom.elements": ("elements", None),
+    "boom.initial_length": ("initial_length", None),
+    "boom.radius": ("radius", None),
+    "boom.thickness": ("thickness", None),
+    "boom.density": ("density", None),
+    "boom.specific_heat": ("specific_heat", None),
+    "boom.conductivity_axial": ("conductivity_axial", None),
+    "boom.conductivity_circumferential": ("conductivity_circumferential", None),
+    "boom.absorptivity": ("absorptivity", None),
+    "boom.emissivity": ("emissivity", None),
+    "heating.solar_flux": ("solar_flux", None),
+    "heating.incidence_deg": ("incidence", math.radians),
+    "heating.sun_on_time": ("sun_on_time", None),
+    "heating.initial_temperature": ("initial_temperature", None),
+    "heating.root_temperature": ("root_temperature", None),
+    "heating.prescribed_T0": ("prescribed_T0", None),
+    "heating.prescribed_T1": ("prescribed_T1", None),
+    "solver.thermal_theta": ("theta", None),
+    "solver.thermal_max_step": ("max_time_step", None),
+    "solver.thermal_tolerance": ("temperature_tolerance", None),
+}
+
+
+def thermal_parameters(*names: str) -> tuple[Parameter, ...]:
+    """Catalogue entries for these scene keys, routed to the thermal kernel's config (THERMAL_ROUTES)."""
+    return tuple(parameter(name, *THERMAL_ROUTES[name]) for name in names)
+
+
+class ThermalFmuBase(BoomFmuBase):
+    """The thermal interface; a subclass names its kernel, its input type and its parameters."""
+
+    KERNEL_PACKAGE = "fmus.thermal"
+    INPUTS = THERMAL_INPUTS
+    OUTPUTS = THERMAL_OUTPUTS
+    INPUTS_TYPE: type = object    # the kernel's ThermalInputs
+
+    @staticmethod
+    def kernel_time(state):
+        return state.t
+
+    def _kernel_inputs(self, inputs):
+        return self.INPUTS_TYPE(rz=inputs["rz"], boom_length=float(inputs["boom_length"]),
+                                boom_length_rate=float(inputs["boom_length_rate"]))

@@ -1,0 +1,119 @@
+"""BoomStructure FMU: rigid hub + deploying ANCF boom + tip mass, Eq. (31). The physics is in assembly.py.
+
+Inputs come from the thermal FMU (T0, T1, T2 at the n + 1 nodes), plus external loads. Outputs are the slope
+vectors r_z for the solar load (Eq. 33), the boom length and rate, the tip deflections in the hub frame
+(Eq. 44), the hub attitude angle (Fig. 9) and solver diagnostics.
+
+Conversions done here:
+- hub.spin_rate_rpm [rpm] -> StructuralConfig.spin_rate [rad/s];
+- effects.heating: "off" -> thermal_loads=False (Q_T not assembled), any other mode -> True;
+- heating.initial_temperature -> StructuralConfig.reference_temperature. The paper's T_0 in Eqs. (24), (28) is
+  the stress-free reference temperature. THEORY_NOTES takes it equal to the initial temperature (290 K) [I],
+  and the brief names no separate key;
+- hub_attitude_angle: kernel [rad] -> FMI [deg], as plotted in Fig. 9.
+"""
+import math
+
+try:  # inside the FMU, build_fmus.py ships fmus/fmu_support.py under this per-FMU module name
+    import boom_structure_fmu_support as support
+except ModuleNotFoundError as err:
+    if err.name != "boom_structure_fmu_support":
+        raise
+    from fmus import fmu_support as support
+from pythonfmu import DefaultExperiment
+
+from fmus.structural import assembly
+
+P = support.parameter
+Input, Output = support.Input, support.Output
+
+#: In value-reference order (keep it stable; append new entries at the end).
+STRUCTURAL_PARAMETERS = (
+    P("boom.elements", "elements"),
+    P("boom.initial_length", "initial_length"),
+    P("boom.tip_mass", "tip_mass"),
+    P("boom.initial_tip_deflection", "initial_tip_deflection"),
+    P("boom.section", "section"),
+    P("boom.radius", "radius"),
+    P("boom.thickness", "thickness"),
+    P("boom.width", "width"),
+    P("boom.height", "height"),
+    P("boom.youngs_modulus", "youngs_modulus"),
+    P("boom.poisson_ratio", "poisson_ratio"),
+    P("boom.density", "density"),
+    P("boom.expansion_coefficient", "expansion_coefficient"),
+    P("effects.deployment", "deployment"),
+    P("effects.hub", "hub"),
+    P("effects.heating", "thermal_loads", lambda mode: mode != "off"),
+    P("deployment.acceleration", "acceleration"),
+    P("deployment.speed", "speed"),
+    P("deployment.final_length", "final_length"),
+    P("hub.mass", "hub_mass"),
+    P("hub.radius", "hub_radius"),
+    P("hub.height", "hub_height"),
+    P("hub.spin_rate_rpm", "spin_rate", lambda rpm: rpm * support.RPM),
+    P("heating.initial_temperature", "reference_temperature"),
+    P("solver.time_step", "time_step"),
+    P("solver.spectral_radius", "spectral_radius"),
+    P("solver.newton_tolerance", "newton_tolerance"),
+    P("solver.max_newton_iterations", "max_newton_iterations"),
+    P("boom.root_joint", "root_joint"),
+)
+
+STRUCTURAL_INPUTS = (
+    Input("T0", "nodes", 290.0, "K", "Average temperature T^(0) at node k; until the host sets it, it equals "
+          "heating.initial_temperature", follows="heating.initial_temperature"),
+    Input("T1", "nodes", 0.0, "K", "Perturbation temperature T^(1) (sin phi, +z side) at node k"),
+    Input("T2", "nodes", 0.0, "K", "Perturbation temperature T^(2) (cos phi, +y side) at node k"),
+    Input("tip_force", "vec3", 0.0, "N", "External force on the tip mass, global frame, component i"),
+    Input("hub_torque", "vec3", 0.0, "N m", "External torque on the hub, global frame, component i"),
+)
+
+STRUCTURAL_OUTPUTS = (
+    Output("rz", "rz", "nodes3", "1", "Slope vector r_z of the cross-section at node k, global frame (Eq. 33)"),
+    Output("boom_length", "boom_length", "scalar", "m", "Boom length L(t)"),
+    Output("boom_length_rate", "boom_length_rate", "scalar", "m/s", "Deployment speed dL/dt"),
+    Output("tip_deflection_y", "tip_deflection_y", "scalar", "m", "Tip deflection along the hub y axis (Eq. 44)"),
+    Output("tip_deflection_z", "tip_deflection_z", "scalar", "m", "Tip deflection along the hub z axis (Eq. 44)"),
+    Output("hub_attitude_angle", "hub_attitude_angle", "scalar", "deg",
+           "Angle between the hub axis and global Z; signed in the X-Z plane when the hub does not spin (Fig. 9)",
+           scale=180.0 / math.pi),
+    Output("kinetic_energy", "kinetic_energy", "scalar", "J", "Kinetic energy of hub, boom and tip mass"),
+    Output("strain_energy", "strain_energy", "scalar", "J", "Elastic strain energy of the boom"),
+    Output("constraint_residual", "constraint_residual", "scalar", "1", "Largest |Phi| of the constraints"),
+    Output("newton_iterations", "newton_iterations", "scalar", "-", "Newton iterations in the last step",
+           integer=True),
+)
+
+
+class BoomStructureFmu(support.BoomFmuBase):
+    """Structural dynamics of the spacecraft (generalized-alpha, index-3 DAE of Eq. 31)."""
+
+    MODEL_NAME = "BoomStructure"
+    description = "boomsim: spacecraft with a deploying ANCF boom (Shen, Li, Liu, Hu; Eq. 31)"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.01)
+    KERNEL_PACKAGE = "fmus.structural"
+    PARAMETERS = STRUCTURAL_PARAMETERS
+    INPUTS = STRUCTURAL_INPUTS
+    OUTPUTS = STRUCTURAL_OUTPUTS
+    SOLVER_ERRORS = (assembly.StructuralSolverError,)
+    CONFIG_TYPE = assembly.StructuralConfig
+    NOT_EXPOSED = frozenset()
+
+    def _make_model(self, par):
+        return assembly.BoomStructure(assembly.StructuralConfig(**self.config_kwargs(par)))
+
+    def _kernel_inputs(self, inputs):
+        return assembly.StructuralInputs(T0=inputs["T0"], T1=inputs["T1"], T2=inputs["T2"],
+                                         tip_force=inputs["tip_force"], hub_torque=inputs["hub_torque"])
+
+    @staticmethod
+    def kernel_time(state):
+        return state.alpha.t
+
+    def _reset_solver_caches(self):
+        # The modified-Newton factorisation is kept in the integrator, not in StructuralState. Saving a state
+        # therefore restarts Newton with a fresh matrix, which moves the continuing trajectory by no more than
+        # the Newton tolerance. Without this reset a rollback would not be exact.
+        if self.model is not None:
+            self.model.integrator.reset_cache()
