@@ -6,6 +6,7 @@ Two families, because the CLI treats them differently:
   line that names the offending scene key or FMU variable.  `boomsim` exits 2 with that line.
 - `SimulationError`: an FMU failed while the run was going.  The results computed so far are kept; the
   exception carries the failure time, the FMU role and its log.  `boomsim` exits 1.
+- `BuildError`: building the project FMUs failed (a bug in the sources, not in the scene).  Exit 1.
 """
 from __future__ import annotations
 
@@ -43,3 +44,11 @@ class SimulationError(RuntimeError):
         self.role = role
         self.fmu_log = list(fmu_log)
         self.results = results
+
+
+class BuildError(RuntimeError):
+    """build_fmus could not build an FMU; ``log`` holds the build's own output."""
+
+    def __init__(self, message: str, log: str = ""):
+        super().__init__(message)
+        self.log = log

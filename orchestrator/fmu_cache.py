@@ -12,6 +12,12 @@ private temporary folder inside the cache root and is published by one atomic ``
 
 Unpacked folders are content-addressed and never deleted by a run: the FMUs are Python modules
 imported into this process (pythonfmu), and a module must not lose its folder while it is loaded.
+
+Shared libraries are deduplicated: a binary whose bytes equal one already in ``unpacked/.lib/`` is
+replaced by a hard link to it, so the dynamic loader (which identifies a library by device and inode)
+maps it once however many FMUs ship it.  Every pythonfmu FMU ships the same ``libpythonfmu-export``
+under its own name; one mapped copy means one copy of its process state (see
+``orchestrator.master._release_pythonfmu_state`` for the exit-time bug that state carries).
 """
 from __future__ import annotations
 
@@ -25,7 +31,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from .errors import InputError
+from .errors import BuildError, InputError
 
 BUILT_FMUS = ("BoomStructure", "BoomThermal", "BoomThermalQuasiSteady", "BoomThermalPrescribed")
 HASH_CHUNK = 1 << 20  # bytes read at a time when hashing an FMU
@@ -97,7 +103,13 @@ def built_fmus(names, elements: int, root: Path | None = None) -> dict[str, Path
     if missing:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".build-", dir=root) as tmp:
-            made = build.build_all(elements=int(elements), out_dir=Path(tmp), only=missing)
+            try:
+                made = build.build_all(elements=int(elements), out_dir=Path(tmp), only=missing)
+            except Exception as exc:
+                text = str(exc)
+                last = [ln for ln in text.splitlines() if ln.strip()]
+                raise BuildError(f"building {', '.join(missing)} for {elements} elements failed: "
+                                 f"{last[-1] if last else type(exc).__name__}", text) from None
             for n in missing:
                 if n not in made:
                     raise InputError(f"build_fmus.build_all did not build {n} (got {sorted(made)})")
@@ -114,6 +126,29 @@ def file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+LIBRARY_SUFFIXES = (".so", ".dll", ".dylib")
+
+
+def _share_libraries(folder: Path, store: Path) -> None:
+    """Replace each shared library under ``folder/binaries`` by a hard link to its content-addressed copy."""
+    for lib in sorted((folder / "binaries").rglob("*")):
+        if not (lib.is_file() and lib.suffix in LIBRARY_SUFFIXES):
+            continue
+        shared = store / f"{file_digest(lib)}{lib.suffix}"
+        if not shared.is_file():
+            store.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".lib-", dir=store)
+            os.close(fd)
+            shutil.copy2(lib, tmp)
+            os.replace(tmp, shared)        # atomic; a concurrent writer publishes identical bytes
+        try:
+            link_tmp = lib.with_name(lib.name + ".link")
+            os.link(shared, link_tmp)
+            os.replace(link_tmp, lib)
+        except OSError:                    # no hard links here: keep the private copy
+            pass
+
+
 def unpacked(fmu: Path, root: Path | None = None) -> Path:
     """Folder holding the unzipped FMU (content-addressed; unpacked once, atomically)."""
     root = Path(root) if root is not None else cache_root()
@@ -125,6 +160,7 @@ def unpacked(fmu: Path, root: Path | None = None) -> Path:
     try:
         with zipfile.ZipFile(fmu) as z:
             z.extractall(tmp)
+        _share_libraries(tmp, target.parent / ".lib")
         try:
             os.rename(tmp, target)
         except OSError:

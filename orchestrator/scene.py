@@ -2,16 +2,19 @@
 
 A scene file has the sections of `SCHEMA` (``[run]``, ``[effects]``, ``[boom]``, ``[deployment]``, ``[hub]``,
 ``[heating]``, ``[solver]``); every key is optional and defaults to the paper's value (Shen, Li, Liu, Hu,
-Table 1 and section 4: the default scene is the free, 3 rpm spacecraft deploying its boom to 7.5 m under
-beta = 80 deg sunlight, coupled heating, i.e. Fig. 7b).  `load_scene` is the only reader of TOML.
+Table 1 and section 4: the free spacecraft deploying its boom from 0.1 m to 7.5 m, coupled heating).  Where
+section 4 has two cases the default is the first: 0 rpm and beta = 0 deg (scenes/default.toml sets 3 rpm
+and 80 deg, Fig. 7b).  The defaults equal the start values of the project FMUs (an integration test
+checks it).  `load_scene` is the only reader of TOML.
 
 FMU parameters carry the scene key as their name (``boom.tip_mass``), so `Scene.start_values` is a
 name match against the modelDescriptions; the unit conversion of the two non-SI keys
 (``hub.spin_rate_rpm``, ``heating.incidence_deg``) belongs to the FMUs, which declare them with these
 names, and `Scene.spin_rate` / `Scene.incidence` give the SI values to the orchestrator.
 
-Keys the master consumes itself (never sent to an FMU): ``run.*``, ``boom.elements`` (selects the FMU
-build; also sent if an FMU declares it), ``boom.fmu`` and ``heating.fmu`` (replacement FMUs).
+Keys the master consumes itself (never sent to an FMU): ``run.*``, ``boom.fmu`` and ``heating.fmu``
+(replacement FMUs).  ``boom.elements`` (selects the FMU build) and ``effects.heating`` (selects the
+thermal FMU) are used by the master and also sent to every FMU that declares them.
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ COUPLING_SCHEMES = ("jacobi", "gauss-seidel", "iterative")
 HUB_MODES = ("clamped", "free", "spin-driven")
 HEATING_MODES = ("off", "coupled", "one-way", "prescribed")
 SECTION_SHAPES = ("tube", "rectangle")
+ROOT_JOINTS = ("paper", "clamped-section")
 
 # Relative slack when checking that run.output_step is a whole number of communication steps:
 # both come from decimal TOML literals, so their ratio is integral up to rounding of the last bit.
@@ -122,6 +126,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "absorptivity": _K(float, 0.5, _between(0.0, 1.0), "in [0, 1]", "", "solar absorptivity alpha_s"),
         "emissivity": _K(float, 0.13, _between(0.0, 1.0), "in [0, 1]", "", "emissivity epsilon"),
         "expansion_coefficient": _K(float, 1.69e-5, _finite, "finite", "1/K", "thermal expansion alpha_T"),
+        "root_joint": _K(str, "clamped-section", _choice(ROOT_JOINTS), "", "",
+                         "beam-hub joint: paper (Eq. 30 only) | clamped-section (Eq. 30 + r_y1.u = r_z1.u = 0)"),
         "fmu": _K(str, "", None, "", "", "replacement structural FMU (path); empty: the built BoomStructure"),
     },
     "deployment": {
@@ -133,12 +139,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "mass": _K(float, 500.0, _pos, "> 0", "kg", "hub mass"),
         "radius": _K(float, 1.5, _nonneg, ">= 0", "m", "hub radius (boom root on its surface)"),
         "height": _K(float, 2.0, _pos, "> 0", "m", "hub height L-bar"),
-        "spin_rate_rpm": _K(float, 3.0, _finite, "finite", "rpm", "initial (free) or driven spin rate"),
+        "spin_rate_rpm": _K(float, 0.0, _finite, "finite", "rpm",
+                            "initial (free) or driven spin rate (section 4: 0 or 3)"),
     },
     "heating": {
         "solar_flux": _K(float, 1350.0, _nonneg, ">= 0", "W/m2", "solar flux S0"),
-        "incidence_deg": _K(float, 80.0, _between(-180.0, 180.0), "in [-180, 180]", "deg",
-                            "solar incidence beta (signed; see the thermal FMU)"),
+        "incidence_deg": _K(float, 0.0, _between(-180.0, 180.0), "in [-180, 180]", "deg",
+                            "signed solar incidence beta from the -z axis (section 4: 0 or 80)"),
         "initial_temperature": _K(float, 290.0, _pos, "> 0", "K", "initial boom temperature"),
         "root_temperature": _K(float, 290.0, _pos, "> 0", "K", "fixed temperature at the hub joint"),
         "prescribed_T0": _K(float, 290.0, _pos, "> 0", "K", "prescribed heating: average temperature"),
@@ -154,19 +161,28 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "newton_tolerance": _K(float, 1e-10, _pos, "> 0", "", "Newton tolerance (scaled increment)"),
         "max_newton_iterations": _K(int, 15, lambda v: v >= 1, ">= 1", "", "Newton iterations at most"),
         "thermal_theta": _K(float, 1.4, lambda v: math.isfinite(v) and v >= 1.0, ">= 1", "", "Wilson theta"),
-        "thermal_max_step": _K(float, 0.01, _pos, "> 0", "s", "thermal step (at most)"),
-        "thermal_tolerance": _K(float, 1e-10, _pos, "> 0", "", "thermal Newton tolerance"),
+        "thermal_max_step": _K(float, 1.0, _pos, "> 0", "s", "longest thermal sub-step"),
+        "thermal_tolerance": _K(float, 0.05, lambda v: v > 0.0, "> 0 (inf: no step control)", "K",
+                                "largest temperature change per thermal sub-step"),
     },
 }
 
 ALL_KEYS: tuple[str, ...] = tuple(f"{s}.{k}" for s, keys in SCHEMA.items() for k in keys)
 
-# Keys the master consumes.  boom.elements is also sent to an FMU that declares it as a parameter.
-MASTER_KEYS = frozenset({f"run.{k}" for k in SCHEMA["run"]} | {"boom.elements", "boom.fmu", "heating.fmu"})
+# Keys only the master consumes (never sent to an FMU) ...
+MASTER_ONLY = frozenset({f"run.{k}" for k in SCHEMA["run"]} | {"boom.fmu", "heating.fmu"})
+# ... and keys the master uses that are also sent to every FMU declaring them (the structural FMU
+# receives effects.heating = "off" when no thermal FMU is loaded).
+MASTER_USED = frozenset({"boom.elements", "effects.heating"})
+MASTER_KEYS = MASTER_ONLY | MASTER_USED
 # Keys that name files: relative paths are resolved against the scene file's folder (TOML) or the
 # current directory (overrides), once, at load time.
 PATH_KEYS = ("boom.fmu", "heating.fmu")
 TYPE_NAMES = {float: "a float", int: "an integer", bool: "a boolean", str: "a string"}
+# Data of the heat conduction solution only (unused when temperatures are prescribed or heating is off).
+THERMAL_MATERIAL_KEYS = ("boom.specific_heat", "boom.conductivity_axial", "boom.conductivity_circumferential",
+                         "boom.absorptivity", "boom.emissivity", "solver.thermal_theta",
+                         "solver.thermal_max_step", "solver.thermal_tolerance")
 
 
 def _typename(value) -> str:
@@ -315,12 +331,16 @@ class Scene:
 
     def dormant_keys(self) -> frozenset[str]:
         """Keys whose effect is switched off (no error if no FMU takes them): heating.* when heating is off,
-        deployment.* without deployment, the other section shape's dimensions."""
+        the conduction data (`THERMAL_MATERIAL_KEYS`) when heating is off or prescribed, deployment.*
+        without deployment, the other section shape's dimensions."""
         dormant = set()
-        if self.values["effects.heating"] == "off":
+        heating = self.values["effects.heating"]
+        if heating == "off":
             dormant |= {f"heating.{k}" for k in SCHEMA["heating"]}
-        if self.values["effects.heating"] != "prescribed":
+        if heating != "prescribed":
             dormant |= {"heating.prescribed_T0", "heating.prescribed_T1"}
+        if heating in ("off", "prescribed"):      # no heat conduction is computed
+            dormant |= set(THERMAL_MATERIAL_KEYS)
         if not self.values["effects.deployment"]:
             dormant |= {f"deployment.{k}" for k in SCHEMA["deployment"]}
         if self.values["boom.section"] == "tube":
@@ -355,7 +375,7 @@ class Scene:
         """
         from .errors import InterfaceError
 
-        candidates = {n: v for n, v in self.values.items() if n not in MASTER_KEYS or n == "boom.elements"}
+        candidates = {n: v for n, v in self.values.items() if n not in MASTER_ONLY}
         if model_descriptions is None:
             plain = {n: v for n, v in candidates.items() if n != "boom.elements"}
             return {"structural": dict(plain), "thermal": dict(plain)}

@@ -1,0 +1,4 @@
+"""``python -m orchestrator`` = ``boomsim``."""
+from .cli import main
+
+raise SystemExit(main())
