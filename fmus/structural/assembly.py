@@ -165,7 +165,9 @@ class _BoomProblem:
         l, l_d, l_dd = L / n, L_d / n, L_dd / n
         data = {"l": l}
         M_e, C_e, K_e = m.elements.inertia_matrices(l, l_d, l_dd)
+        data["M_e"] = M_e
         if m.moving:
+            data["C_e"], data["K_e"] = C_e, K_e
             data["C"] = m.assemble(C_e)
             data["K"] = m.assemble(K_e)
         data["M"] = (m.assemble(M_e) + m.M_fixed).tocsc()
@@ -204,6 +206,29 @@ class _BoomProblem:
                 C_t = m.zero
         return f, K_t, C_t
 
+    def saddle_matrix(self, q, v, lam, t, cM, cC, cK):
+        """[[S, Phi_q^T], [Phi_q, 0]] with S = cM M + cC C + cK (K_t + H), on the model's fixed pattern.
+
+        One weighted bincount of all element, hub, tip and constraint blocks (generalized_alpha's fast path).
+        """
+        m = self.m
+        d = self._at(t)
+        q_e = m.mesh.gather(q[m.beam_slice])
+        _, dQ_e = m.elements.elastic_forces(q_e, d["l"], jacobian=True)
+        if m.thermal:
+            inp = self.inputs
+            dQ_e = dQ_e - m.elements.thermal_forces(q_e, d["l"], inp.T0, inp.T1, inp.T2, jacobian=True)[1]
+        E = cM * d["M_e"] + cK * dQ_e
+        if m.moving:
+            E = E + cC * d["C_e"] + cK * d["K_e"]
+        _, J, H = self.constraints(q, t, lam)
+        Jb = m.last_joint_block
+        Hb = m.last_hessian_block
+        w = np.concatenate([E.ravel(), cM * m.fixed_mass_values, cK * Hb.ravel(), Jb.ravel(), Jb.ravel()])
+        data = np.bincount(m.saddle_slot, weights=w, minlength=m.saddle_nnz)
+        A = sp.csc_matrix((data, m.saddle_indices, m.saddle_indptr), shape=(m.n_coords + m.n_constraints,) * 2)
+        return A, data[m.saddle_diag_slots]
+
     # ---- constraints
     def _hub(self, q, t):
         m = self.m
@@ -233,6 +258,7 @@ class _BoomProblem:
             Phi = Pj
             block = Jn
         J = m.leading_block(block, rows=m.n_constraints)
+        m.last_joint_block = block
         H = None
         if lam is not None:
             if m.hub_free:
@@ -240,8 +266,24 @@ class _BoomProblem:
                 Hb[:12, :12] += Hr
             else:
                 Hb = Hj[12:, 12:]
+            m.last_hessian_block = Hb
             H = m.leading_block(Hb, rows=m.n_coords)
         return Phi, J, H
+
+    def constraint_residual(self, q, t, lam):
+        """(Phi, Phi_q^T lam): the constraint part of the Newton residual, with no sparse matrix built."""
+        m = self.m
+        nb0 = m.beam_slice.start
+        qh = self._hub(q, t)[0]
+        Pj, Jh, Jn, _ = m.joint(qh, q[nb0:nb0 + 12])
+        f = np.zeros(m.n_coords)
+        lj = lam[-m.n_joint:]
+        f[nb0:nb0 + 12] = Jn.T @ lj
+        if m.hub_free:
+            Pr, Jr, _ = rigid_hub.rigid_body_constraints(qh, m.config.hub_height)
+            f[:12] = Jr.T @ lam[:6] + Jh.T @ lj
+            return np.concatenate([Pr, Pj]), f
+        return Pj, f
 
     def constraint_velocity_rhs(self, q, t):
         m = self.m
@@ -314,6 +356,7 @@ class BoomStructure:
         self._hub_mass = rigid_hub.mass_matrix(c.hub_mass, c.hub_radius)
         self.zero = sp.csr_matrix((self.n_coords, self.n_coords))
         self._setup_pattern()
+        self._setup_saddle_pattern()
         self.integrator = GeneralizedAlpha(c.spectral_radius, tol=c.newton_tolerance,
                                            max_iterations=c.max_newton_iterations)
         self._block_patterns = {}
@@ -328,6 +371,28 @@ class BoomStructure:
         """Sum element matrices (n, 24, 24) into a system-sized CSC matrix (hub rows and columns empty)."""
         data = np.bincount(self._slot, weights=np.asarray(m_e, dtype=float).ravel(), minlength=self._nnz)
         return sp.csc_matrix((data, self._indices, self._indptr), shape=(self.n_coords, self.n_coords))
+
+    def _setup_saddle_pattern(self):
+        """Fixed CSC pattern of the Newton matrix [[S, G^T], [G, 0]] and the slot of every block entry."""
+        n, N, mc = self.config.elements, self.n_coords, self.n_constraints
+        w = self.beam_slice.start + 12               # constraint columns [0, w)
+        dofs = self.beam_slice.start + 12 * np.arange(n)[:, None] + np.arange(24)[None, :]
+        r_e = np.broadcast_to(dofs[:, :, None], (n, 24, 24)).ravel()
+        c_e = np.broadcast_to(dofs[:, None, :], (n, 24, 24)).ravel()
+        Mf = self.M_fixed.tocoo()
+        self.fixed_mass_values = Mf.data.copy()
+        rh, ch = np.meshgrid(np.arange(w), np.arange(w), indexing="ij")
+        rg, cg = np.meshgrid(np.arange(mc), np.arange(w), indexing="ij")
+        rows = np.concatenate([r_e, Mf.row, rh.ravel(), N + rg.ravel(), cg.ravel()])
+        cols = np.concatenate([c_e, Mf.col, ch.ravel(), cg.ravel(), N + rg.ravel()])
+        T = N + mc
+        uniq, self.saddle_slot = np.unique(cols.astype(np.int64) * T + rows, return_inverse=True)
+        self.saddle_indices = (uniq % T).astype(np.int32)
+        self.saddle_indptr = np.searchsorted(uniq // T, np.arange(T + 1)).astype(np.int32)
+        self.saddle_nnz = len(uniq)
+        diag_keys = np.arange(N, dtype=np.int64) * T + np.arange(N)
+        self.saddle_diag_slots = np.searchsorted(uniq, diag_keys)
+        assert np.all(uniq[self.saddle_diag_slots] == diag_keys)
 
     def _setup_pattern(self):
         """CSC pattern of the assembled element matrices in system numbering (computed once)."""

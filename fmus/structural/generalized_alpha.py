@@ -96,7 +96,13 @@ STEP_SLACK = 1e-9               # advance(): a remainder within this relative ma
 
 
 class DAEProblem(Protocol):
-    """Duck-typed problem protocol (see module docstring for the equations)."""
+    """Duck-typed problem protocol (see module docstring for the equations).
+
+    Optional fast path: a problem may also offer ``saddle_matrix(q, v, lam, t, cM, cC, cK) -> (A, diag_S)``,
+    the iteration matrix [[S, Phi_q^T], [Phi_q, 0]] with S = cM M + cC C_t + cK (K_t + H), assembled on its
+    own fixed sparsity pattern, and the diagonal of S; the integrator then skips its sparse arithmetic.
+    And ``constraint_residual(q, t, lam) -> (Phi, Phi_q^T lam)`` for the Newton residual without a Jacobian.
+    """
 
     n_coords: int
     n_constraints: int
@@ -205,7 +211,10 @@ def _as_sparse(A, shape):
 class _Factorization:
     """Equilibrated sparse LU of a saddle-point matrix [[S, G^T], [G, 0]] with its scaling D (A_eq = D A D)."""
 
-    def __init__(self, S, G, equilibrate=True):
+    def __init__(self, S, G, equilibrate=True, saddle=None):
+        if saddle is not None:
+            self._from_saddle(*saddle, equilibrate)
+            return
         n = S.shape[0]
         m = G.shape[0]
         Sc = S.tocoo()
@@ -234,6 +243,37 @@ class _Factorization:
         A = sp.csc_matrix((data, (rows, cols)), shape=(n + m, n + m))
         self.A = A
         self.normA = float(abs(A).sum(axis=1).max()) if n + m else 0.0
+        try:
+            self.lu = spla.splu(A)
+        except RuntimeError as exc:                  # "Factor is exactly singular"
+            raise NewtonFailure(f"iteration matrix is singular: {exc}", reason="singular matrix") from exc
+
+    def _from_saddle(self, A, n, m, diag_S, equilibrate):
+        """The same factorisation from a saddle-point matrix the problem assembled itself (fixed pattern)."""
+        A = A.tocsc()
+        N = n + m
+        cols = np.repeat(np.arange(N), np.diff(A.indptr))
+        rows = A.indices
+        data = A.data.astype(float)
+        self.diag_S = diag_S
+        if equilibrate:
+            adiag = np.abs(diag_S)
+            floor = max(DIAG_FLOOR, np.finfo(float).eps * (adiag.max() if n else 1.0) * 1e-3)
+            d = np.empty(N)
+            d[:n] = 1.0 / np.sqrt(np.maximum(adiag, floor))
+            gmax = np.zeros(m)
+            g = (rows >= n) & (cols < n)
+            if m:
+                np.maximum.at(gmax, rows[g] - n, np.abs(data[g]) * d[cols[g]])
+            d[n:] = 1.0 / np.where(gmax > 0.0, gmax, 1.0)
+            data = data * d[rows] * d[cols]
+        else:
+            d = np.ones(N)
+        self.d = d
+        self.n, self.m = n, m
+        A = sp.csc_matrix((data, A.indices, A.indptr), shape=(N, N))
+        self.A = A
+        self.normA = float(np.bincount(rows, weights=np.abs(data), minlength=N).max()) if N else 0.0
         try:
             self.lu = spla.splu(A)
         except RuntimeError as exc:                  # "Factor is exactly singular"
@@ -469,11 +509,20 @@ class GeneralizedAlpha:
         """Evaluate the tangent at (q, v, lam, t) and factor the (scaled, equilibrated) iteration matrix."""
         t_b = time.perf_counter()
         jac0 = self._counters["time_jacobian"]
-        S, Phi_q = self._tangent(problem, q, v, lam, t, h, M)
-        t_b += self._counters["time_jacobian"] - jac0      # assembly of S counts as factorisation time
         beta = self.beta
         s = beta * h * h if self.scaled else 1.0
-        fac = _Factorization(S, Phi_q, self.equilibrate)
+        if hasattr(problem, "saddle_matrix"):
+            # the problem assembles [[S, Phi_q^T], [Phi_q, 0]] on its own fixed pattern (no sparse arithmetic)
+            t_a = time.perf_counter()
+            cM = (1.0 - self.alpha_m) / (1.0 - self.alpha_f) / (beta * h * h) * s
+            A, diag_S = problem.saddle_matrix(q, v, lam, t, cM, self.gamma / (beta * h) * s, s)
+            self._counters["time_jacobian"] += time.perf_counter() - t_a
+            fac = _Factorization(None, None, self.equilibrate,
+                                 saddle=(A, problem.n_coords, problem.n_constraints, diag_S))
+        else:
+            S, Phi_q = self._tangent(problem, q, v, lam, t, h, M)
+            fac = _Factorization(S, Phi_q, self.equilibrate)
+        t_b += self._counters["time_jacobian"] - jac0      # assembly of S counts as factorisation time
         # row diagonals of the *scaled* matrix set the round-off floor of the residual test
         diag_scaled = np.abs(fac.diag_S * (beta * h * h / s))
         fac.floor_unit = ROUNDOFF_FACTOR * EPS / (beta * h * h) * diag_scaled + DIAG_FLOOR
@@ -578,17 +627,20 @@ class GeneralizedAlpha:
         inc = np.inf
         R = np.empty(n + m)
         perf = time.perf_counter
+        fast_residual = hasattr(problem, "constraint_residual")
         for k in range(self.max_iterations + 1):
             acc1 = (q - q_base) * (1.0 / bh2)
             v = v_base + (h * gamma) * acc1
             a = a_base + a_coef * acc1
             t_a = perf()
             f = problem.forces(q, v, t1, False)[0]
-            Phi, Phi_q, _ = problem.constraints(q, t1)
+            if fast_residual:
+                Phi, cf = problem.constraint_residual(q, t1, lam)
+            else:
+                Phi, Phi_q, _ = problem.constraints(q, t1)
+                cf = _rmatvec(_as_sparse(Phi_q, (m, n)), lam, n)
             cnt["time_residual"] += perf() - t_a
-            Phi_q = _as_sparse(Phi_q, (m, n))
             Ma = M @ a
-            cf = _rmatvec(Phi_q, lam, n)
             r = Ma + f + cf
             R[:n] = s * r
             R[n:] = Phi

@@ -40,7 +40,7 @@ def _check_positive(name, value):
 def _vec(name, x, size):
     """x as a float array of the given size (ValueError naming it otherwise)."""
     x = np.asarray(x, dtype=float).reshape(-1)
-    if x.shape != (size,) or not np.all(np.isfinite(x)):
+    if x.shape != (size,) or not np.isfinite(x).all():
         raise ValueError(f"{name} must be {size} finite values, got shape {x.shape}")
     return x
 
