@@ -221,9 +221,7 @@ class _BoomProblem:
         E = cM * d["M_e"] + cK * dQ_e
         if m.moving:
             E = E + cC * d["C_e"] + cK * d["K_e"]
-        _, J, H = self.constraints(q, t, lam)
-        Jb = m.last_joint_block
-        Hb = m.last_hessian_block
+        _, Jb, Hb = self.constraint_blocks(q, t, lam)
         w = np.concatenate([E.ravel(), cM * m.fixed_mass_values, cK * Hb.ravel(), Jb.ravel(), Jb.ravel()])
         data = np.bincount(m.saddle_slot, weights=w, minlength=m.saddle_nnz)
         A = sp.csc_matrix((data, m.saddle_indices, m.saddle_indptr), shape=(m.n_coords + m.n_constraints,) * 2)
@@ -238,37 +236,41 @@ class _BoomProblem:
             return rigid_hub.prescribed_spin(t, m.config.spin_rate, m.config.hub_height)
         return m.qh0, np.zeros(12), np.zeros(12)
 
-    def constraints(self, q, t, lam=None):
+    def constraint_blocks(self, q, t, lam=None):
+        """(Phi, G, H): values, the dense Jacobian block G = dPhi/de[:w] and, with lam, the dense block H.
+
+        Constraints touch only the hub and node 1, i.e. the leading w = 24 (free hub) or 12 coordinates.
+        """
         m = self.m
         nb0 = m.beam_slice.start
-        w = nb0 + 12                      # constraints touch only the hub and node 1: columns [0, w)
         qh = self._hub(q, t)[0]
-        q1 = q[nb0:w]
+        q1 = q[nb0:nb0 + 12]
         lam_joint = None if lam is None else lam[-m.n_joint:]
         Pj, Jh, Jn, Hj = m.joint(qh, q1, lam=lam_joint)
         if m.hub_free:
             lam_rb = None if lam is None else lam[:6]
             Pr, Jr, Hr = rigid_hub.rigid_body_constraints(qh, m.config.hub_height, lam=lam_rb)
             Phi = np.concatenate([Pr, Pj])
-            block = np.zeros((m.n_constraints, 24))
-            block[:6, :12] = Jr
-            block[6:, :12] = Jh
-            block[6:, 12:] = Jn
+            G = np.zeros((m.n_constraints, 24))
+            G[:6, :12] = Jr
+            G[6:, :12] = Jh
+            G[6:, 12:] = Jn
         else:
-            Phi = Pj
-            block = Jn
-        J = m.leading_block(block, rows=m.n_constraints)
-        m.last_joint_block = block
+            Phi, G = Pj, Jn
         H = None
         if lam is not None:
             if m.hub_free:
-                Hb = Hj.copy()
-                Hb[:12, :12] += Hr
+                H = Hj.copy()
+                H[:12, :12] += Hr
             else:
-                Hb = Hj[12:, 12:]
-            m.last_hessian_block = Hb
-            H = m.leading_block(Hb, rows=m.n_coords)
-        return Phi, J, H
+                H = Hj[12:, 12:]
+        return Phi, G, H
+
+    def constraints(self, q, t, lam=None):
+        m = self.m
+        Phi, G, H = self.constraint_blocks(q, t, lam)
+        J = m.leading_block(G, rows=m.n_constraints)
+        return Phi, J, (None if H is None else m.leading_block(H, rows=m.n_coords))
 
     def constraint_residual(self, q, t, lam):
         """(Phi, Phi_q^T lam): the constraint part of the Newton residual, with no sparse matrix built."""
