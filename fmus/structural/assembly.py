@@ -117,6 +117,8 @@ class StructuralConfig:
             raise ValueError(f"solver.spectral_radius must be in [0, 1], got {self.spectral_radius!r}")
         if self.max_newton_iterations < 1:
             raise ValueError(f"solver.max_newton_iterations must be >= 1, got {self.max_newton_iterations!r}")
+        if self.hub == "free" and not self.hub_radius > 0.0:
+            raise ValueError(f"hub.radius must be > 0 m for a free hub (its inertia), got {self.hub_radius!r}")
         if self.section == "tube" and self.thickness >= 2.0 * self.radius:
             raise ValueError(f"boom.thickness={self.thickness} must be < 2*boom.radius={2 * self.radius}")
         if self.deployment:
@@ -355,7 +357,7 @@ class BoomStructure:
         for i in range(3):
             Mf[tip0 + i, tip0 + i] = c.tip_mass
         self.M_fixed = Mf.tocsr()
-        self._hub_mass = rigid_hub.mass_matrix(c.hub_mass, c.hub_radius)
+        self._hub_mass = rigid_hub.mass_matrix(c.hub_mass, c.hub_radius) if self.hub_free else None
         self.zero = sp.csr_matrix((self.n_coords, self.n_coords))
         self._setup_pattern()
         self._setup_saddle_pattern()
@@ -654,7 +656,7 @@ class BoomStructure:
             G1, G2 = self.elements.velocity_matrices(l, l_d, scalar=True)
             T += float(np.einsum("nai,nab,nbi->", Ed, G1, E)) + 0.5 * float(np.einsum("nai,nab,nbi->", E, G2, E))
         T += 0.5 * c.tip_mass * float(vb[12 * n:12 * n + 3] @ vb[12 * n:12 * n + 3])
-        if c.hub != "clamped":
+        if self.hub_free:       # a clamped or spin-driven hub is driven, not part of the dynamic system
             qh, qh_d = self.hub_coordinates(state)
             T += 0.5 * float(qh_d @ self._hub_mass @ qh_d)
         return T
@@ -672,7 +674,7 @@ class BoomStructure:
         rt, vt = qb[12 * n:12 * n + 3], vb[12 * n:12 * n + 3]
         P = P + c.tip_mass * vt
         H = H + c.tip_mass * np.cross(rt, vt)
-        if c.hub != "clamped":
+        if self.hub_free:       # only a free hub is part of the dynamic system
             qh, qh_d = self.hub_coordinates(state)
             Ph, Hh = rigid_hub.momentum(qh, qh_d, c.hub_mass, c.hub_radius)
             P, H = P + Ph, H + Hh
