@@ -75,6 +75,11 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("inspect", help="show an FMU's interface",
                        description="Inputs, outputs and parameters (with defaults and descriptions).")
     i.add_argument("fmu", metavar="FMU", help=".fmu file")
+    from .sweep import add_subcommands          # boomsim sweep, boomsim study
+    add_subcommands(sub)
+    from . import check, export                 # boomsim check, boomsim export
+    export.add_subcommand(sub)
+    check.add_subcommand(sub)
     return p
 
 
@@ -255,7 +260,7 @@ def main(argv=None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:          # --help (0) or a usage error (2)
         return exc.code if isinstance(exc.code, int) else 2
-    command = {"run": cmd_run, "plot": cmd_plot, "build": cmd_build, "inspect": cmd_inspect}[args.command]
+    command = {"run": cmd_run, "plot": cmd_plot, "build": cmd_build, "inspect": cmd_inspect}.get(args.command) or args.func
     try:
         return command(args)
     except InputError as exc:
