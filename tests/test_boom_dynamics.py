@@ -382,3 +382,21 @@ def test_uniform_T1_bends_the_clamped_tube_into_the_thermal_arc():
     assert np.mean(tip[:, 1]) == pytest.approx(z_arc, rel=1e-3)
     assert abs(np.mean(tip[:, 2]) - x_arc) < 1e-3 * abs(z_arc)
     assert np.max(np.abs(tip[:, 0])) < 1e-9
+
+
+def test_hub_spin_rate_output():
+    """hub_spin_rate = u_dot . v is the rate of turn about the hub axis.
+
+    Expected (exact, by construction of the initial state and of the prescribed motion): a free hub started at
+    3 rpm reports 3 * 2 pi / 60 rad/s at t = 0; a spin-driven hub reports its prescribed 2 rad/s at any time;
+    a clamped hub reports 0.
+    """
+    base = dict(elements=2, initial_length=1.0, deployment=False, thermal_loads=False, time_step=0.01)
+    omega0 = 3.0 * 2.0 * np.pi / 60.0
+    free = BoomStructure(StructuralConfig(hub="free", spin_rate=omega0, **base))
+    assert free.outputs(free.initial_state())["hub_spin_rate"] == pytest.approx(omega0, rel=1e-12)
+    driven = BoomStructure(StructuralConfig(hub="spin-driven", spin_rate=2.0, **base))
+    s = driven.advance(driven.initial_state(), 0.1, StructuralInputs(np.full(3, 290.0), np.zeros(3), np.zeros(3)))
+    assert driven.outputs(s)["hub_spin_rate"] == pytest.approx(2.0, rel=1e-12)
+    clamped = BoomStructure(StructuralConfig(hub="clamped", **base))
+    assert clamped.outputs(clamped.initial_state())["hub_spin_rate"] == 0.0

@@ -618,6 +618,8 @@ class BoomStructure:
             "tip_deflection_z": float(d[2]),
             "tip_position": nodes[-1, 0].copy(),
             "hub_attitude_angle": float(angle),
+            # rate of turn about the hub axis: u_dot = omega x u, so u_dot . v = omega . (u x v) = omega . z_bar
+            "hub_spin_rate": float(qh_d[6:9] @ qh[9:12]),
             "boom_length": float(L),
             "boom_length_rate": float(L_d),
             "kinetic_energy": self.kinetic_energy(state),

@@ -78,11 +78,13 @@ STRUCTURAL_OUTPUTS = (
     Output("hub_attitude_angle", "hub_attitude_angle", "scalar", "deg",
            "Angle between the hub axis and global Z; signed in the X-Z plane when the hub does not spin (Fig. 9)",
            scale=180.0 / math.pi),
-    Output("kinetic_energy", "kinetic_energy", "scalar", "J", "Kinetic energy of hub, boom and tip mass"),
+    Output("kinetic_energy", "kinetic_energy", "scalar", "J", "Kinetic energy of boom, tip mass and (free) hub"),
     Output("strain_energy", "strain_energy", "scalar", "J", "Elastic strain energy of the boom"),
     Output("constraint_residual", "constraint_residual", "scalar", "1", "Largest |Phi| of the constraints"),
     Output("newton_iterations", "newton_iterations", "scalar", "-", "Newton iterations in the last step",
            integer=True),
+    Output("hub_spin_rate_rpm", "hub_spin_rate", "scalar", "rpm",
+           "Rate of turn of the hub about its own axis (u_dot . v)", scale=60.0 / (2.0 * math.pi)),
 )
 
 
