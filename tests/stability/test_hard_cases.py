@@ -1,0 +1,307 @@
+"""Hard scenes that must stay numerically stable: the whole coupled system run through the FMUs.
+
+Every test runs one hard scene with `orchestrator.master.run` and asserts (i) every recorded column is
+finite, (ii) no `SimulationError` (the run raises it otherwise), (iii) the constraint residual stays at the
+solver tolerance (< CONSTRAINT_TOL), (iv) the Newton work per communication step is bounded (below), and
+(v) the physical behaviour expected for that scene, with its source in the docstring.
+
+Newton bound.  The structural FMU's ``newton_iterations`` output is the *sum* over the sub-steps of one
+communication step, including attempts rejected and retried with a halved step (generalized_alpha.advance).
+A completed run therefore proves that every accepted sub-step converged within solver.max_newton_iterations
+(otherwise the integrator raises); what is asserted on the output is: with H = h and no rejection a step
+needs <= max_newton_iterations, and the mean over the run stays below NEWTON_MEAN_MAX.  Where rejections occur
+(30 rpm) their count is asserted to be a small fraction and reported.
+
+Cost (CI budget <= 4 min CPU for this file): element counts, steps and spans are chosen per test and stated
+in each docstring; measured wall times on the shared 2-core machine are in the docstrings too.
+Already covered elsewhere and not repeated: the 0.1 m hard start without heat (tests/test_boom_dynamics.py),
+the retraction energy growth of the reference moving-beam model (tests/test_reference_moving_beam.py).
+"""
+from __future__ import annotations
+
+import importlib.util
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+
+from orchestrator.master import run                 # noqa: E402
+from orchestrator.scene import load_scene           # noqa: E402
+from orchestrator.sweep import growth_rate          # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENES = ROOT / "scenes"
+CONSTRAINT_TOL = 1e-8     # m; the constraints are solved to Newton tolerance, measured <= 7e-13 m here
+MAX_NEWTON = 15           # solver.max_newton_iterations default (orchestrator/scene.py)
+NEWTON_MEAN_MAX = 6.0     # mean Newton iterations per step; quadratic convergence needs 2-4 (measured 2-5)
+
+# Table-1 tube and radiation data (orchestrator/scene.py defaults) for the closed forms below.
+SIGMA_SB = 5.670374419e-8          # W/(m2 K4)
+RHO, C_HEAT, H_WALL, R_TUBE = 8026.0, 502.0, 2.03e-4, 9.53e-3
+ALPHA_S, EPS = 0.5, 0.13
+E_MOD, M_TIP = 152.18e9, 1.5
+RHO_A = RHO * 2.0 * math.pi * R_TUBE * H_WALL          # kg/m
+EI = E_MOD * math.pi * R_TUBE**3 * H_WALL              # N m2 (thin wall)
+
+
+def _run(scene, overrides, expect_warning=False):
+    """Run a scene file with overrides in memory; returns the Results (raises SimulationError on failure)."""
+    with warnings.catch_warnings():
+        if not expect_warning:
+            warnings.simplefilter("error", RuntimeWarning)
+        return run(load_scene(str(SCENES / scene), overrides=list(overrides)), None)
+
+
+def _col(res, name):
+    return np.asarray(res[name], dtype=float)
+
+
+def _check_numerics(res, allow_rejections=False):
+    """Common checks (i)-(iv) of the module docstring; returns the fraction of steps with rejections."""
+    assert res.info["status"] == "completed"
+    for name in res.keys():
+        assert np.all(np.isfinite(_col(res, name))), name
+    assert np.max(_col(res, "constraint_residual")) < CONSTRAINT_TOL
+    newton = _col(res, "newton_iterations")[1:]
+    assert np.mean(newton) < NEWTON_MEAN_MAX
+    over = float(np.mean(newton > MAX_NEWTON))
+    if not allow_rejections:
+        assert over == 0.0
+    return over
+
+
+def radiative_cooling(T_init, t):
+    """Uniform shadowed tube wall: rho c h dT/dt = -sigma eps T^4 (Eq. 37 with R_T = 0 and no gradient; the
+    discrete energy balance of fmus/thermal/tube_heat.py: P_rad = sigma eps T0^4 / h per unit volume), so
+    T(t) = (T_init^-3 + 3 sigma eps t / (rho c h))^(-1/3)."""
+    return (T_init**-3 + 3.0 * SIGMA_SB * EPS * t / (RHO * C_HEAT * H_WALL)) ** (-1.0 / 3.0)
+
+
+def tip_mass_omega(L):
+    """First bending frequency [rad/s] of the clamped tube with tip mass, Rayleigh: k = 3 EI/L^3 and
+    m_eff = m_tip + (33/140) rho A L (static tip-load shape)."""
+    return math.sqrt(3.0 * EI / L**3 / (M_TIP + 33.0 / 140.0 * RHO_A * L))
+
+
+# ----------------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def heated_hard_start():
+    """scenes/default.toml (Fig. 7b: free hub at 3 rpm, beta = 80 deg, coupled heating, 10 elements from
+    0.1 m = 1 cm elements), 0-45 s (deployment ends at 39 s), defaults h = H = 0.01 s.  ~16 s wall."""
+    return _run("default.toml", ["run.end_time=45"])
+
+
+def test_heated_hard_start_from_0p1m_with_10_elements(heated_hard_start):
+    """The 0.1 m start with 10 elements *with* coupled heating (the unheated one is in test_boom_dynamics).
+    Expected: checks (i)-(iv); boom_length = the Fig. 5 trapezoid (0.1 m/s2 for 2 s, 0.2 m/s, -0.1 m/s2 from
+    37 s) so L(39 s) = 0.1 + 0.2 + 7.0 + 0.2 = 7.5 m exactly (rtol 1e-12: the programme is evaluated in closed
+    form); and the free hub's spin decreases as the boom's inertia grows, to 0.80 x 3 rpm by rigid-body
+    angular momentum (test_boom_dynamics.rigid_spin_reference gives 0.80313 at 3 rpm): the mean over
+    39-45 s within 3 % of that (the in-plane vibration modulates the spin by +-~3 % here, measured)."""
+    res = heated_hard_start
+    _check_numerics(res)
+    t, L = _col(res, "time"), _col(res, "boom_length")
+    expected = np.where(t < 2, 0.1 + 0.05 * t**2,
+                        np.where(t < 37, 0.3 + 0.2 * (t - 2),
+                                 np.where(t < 39, 7.3 + 0.2 * (t - 37) - 0.05 * (t - 37) ** 2, 7.5)))
+    np.testing.assert_allclose(L, expected, rtol=1e-12, atol=1e-12)
+    spin = _col(res, "hub_spin_rate_rpm")
+    assert np.mean(spin[t >= 39]) == pytest.approx(0.80313 * 3.0, rel=0.03)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: with solver.time_step = run.communication_step = 0.1 s "
+                   "(10x the defaults) the structural FMU fails at t = 16.8 s: generalized-alpha halves the "
+                   "step down to h_min = 9.77e-5 s, 'Newton diverges (contraction 2.41)' -> SimulationError")
+def test_ten_times_larger_steps(heated_hard_start):
+    """scenes/default.toml (heated hard start, 3 rpm, beta = 80 deg) with h = H = 0.1 s, 0-45 s (450 steps).
+    Expected: checks (i)-(iv), and the tip z history agrees with the default-step run (fixture) to 20 % of
+    its peak: generalized-alpha and the Gauss-Seidel coupling are second and first order, and at 0.1 s
+    the slow tip mode (period ~9-10 s after deployment, omega h = 0.07) is resolved; the fast modes of
+    the short early boom are damped by rho_inf = 0.8 in both runs.  Currently FAILS (xfail reason)."""
+    res = _run("default.toml", ["run.end_time=45", "solver.time_step=0.1", "run.communication_step=0.1"])
+    _check_numerics(res)
+    fine = heated_hard_start
+    t = _col(res, "time")
+    z_fine = np.interp(t, _col(fine, "time"), _col(fine, "tip_deflection_z"))
+    peak = np.max(np.abs(z_fine))
+    assert np.max(np.abs(_col(res, "tip_deflection_z") - z_fine)) < 0.2 * peak
+
+
+def test_retraction_7p5_to_0p5_gains_vibration_energy():
+    """Retraction 7.5 m -> 0.5 m (scenes/deploy_noheat_0rpm.toml with deployment.speed = -0.2 m/s, ramps of
+    0.1 m/s2, clamped hub, no heat, 1 mm initial tip deflection, 10 elements down to 5 cm, h = H = 0.01 s),
+    0-37 s (the motion stops at 37 s).  ~8 s wall.
+    Expected: checks (i)-(iv); a retracting beam gains vibration energy (axially moving beams, e.g.
+    Tabarrok et al.; tests/test_reference_moving_beam.py).  Size of the gain: the tip-mass mode is slowly
+    varying (L_dot/(L omega) <= 0.045 over the cruise, 0.011 at 0.5 m), so its action E/omega is an adiabatic
+    invariant and E(37 s)/E(0) ~ omega(0.5 m)/omega(7.5 m) = 61.1 (tip_mass_omega).  Vibration energy
+    E = kinetic_energy - (1/2)(m_tip + rho A L) L_dot^2 (the rigid axial sliding) + strain_energy.
+    Tolerance 15 %: the adiabatic estimate ignores the boom's distributed mass leaving through the root
+    (<= 3 % of m_eff), the generalized-alpha damping at omega h = 0.37 near the end and the ramps.
+    Measured ratio 59.6 (2.5 % below).  Also max |tip z| shrinks (a ~ sqrt(E/k) ~ L^(3/4))."""
+    res = _run("deploy_noheat_0rpm.toml", ["run.end_time=37", "boom.initial_length=7.5",
+                                           "deployment.speed=-0.2", "deployment.final_length=0.5",
+                                           "effects.hub=clamped"])
+    _check_numerics(res)
+    L, Ld = _col(res, "boom_length"), _col(res, "boom_length_rate")
+    assert L[-1] == pytest.approx(0.5, rel=1e-12)
+    ev = _col(res, "kinetic_energy") - 0.5 * (M_TIP + RHO_A * L) * Ld**2 + _col(res, "strain_energy")
+    ratio = ev[-1] / ev[0]
+    assert ratio == pytest.approx(tip_mass_omega(0.5) / tip_mass_omega(7.5), rel=0.15)
+    z, t = np.abs(_col(res, "tip_deflection_z")), _col(res, "time")
+    assert np.max(z[t > 35]) < 0.5 * np.max(z[t < 10])
+
+
+def _rigid_spin_reference():
+    """tests/test_boom_dynamics.rigid_spin_reference (independent rigid-body ODE), loaded by path."""
+    spec = importlib.util.spec_from_file_location("_boom_dynamics_ref", ROOT / "tests" / "test_boom_dynamics.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.rigid_spin_reference
+
+
+def test_fast_spin_30rpm_with_deployment():
+    """Free hub spinning at 30 rpm (10x section 4) while the boom deploys 0.1 -> 7.5 m (Fig. 5 programme),
+    no heat, 10 elements, h = H = 0.01 s, 0-50 s.  ~22 s wall.
+    Expected: checks (i)-(iii); some sub-steps are rejected and retried (newton_iterations up to 31 per
+    step, the sum over attempts): asserted on < 2 % of the steps (measured fraction printed by -s); and the
+    spin rate falls by angular-momentum conservation to the rigid-body value of
+    test_boom_dynamics.rigid_spin_reference at 30 rpm (its docstring; the reference scales with Omega_0
+    apart from the centrifugal stretch, 7e-5): mean over 40-50 s within 1 % (in-plane vibration modulation)."""
+    from fmus.structural.assembly import BoomStructure, StructuralConfig
+    res = _run("deploy_noheat_0rpm.toml", ["run.end_time=50", "hub.spin_rate_rpm=30"])
+    over = _check_numerics(res, allow_rejections=True)
+    print(f"30 rpm: fraction of steps with newton_iterations > {MAX_NEWTON}: {over:.4f}")
+    assert over < 0.02
+    omega0 = 30.0 * 2.0 * math.pi / 60.0
+    model = BoomStructure(StructuralConfig(hub="free", spin_rate=omega0, thermal_loads=False))
+    omega_ref, _ = _rigid_spin_reference()(model, 50.0)
+    t, spin = _col(res, "time"), _col(res, "hub_spin_rate_rpm")
+    print(f"30 rpm: reference {omega_ref * 60 / (2 * math.pi):.5f} rpm, measured mean "
+          f"{np.mean(spin[t >= 40]):.5f} rpm")
+    assert np.mean(spin[t >= 40]) == pytest.approx(omega_ref * 60.0 / (2.0 * math.pi), rel=0.01)
+
+
+FLUTTER_RATE = 1.007e-3   # 1/s, one-mode prediction at beta = +80 deg (fmus/thermal/tube_heat.py docstring)
+
+
+def test_thermal_flutter_1000s_grows_at_the_physical_rate():
+    """scenes/heated_cantilever.toml (Fig. 4: clamped 7.5 m tube, 1.5 kg tip mass, beta = +80 deg, sudden
+    heating from 290 K), 0-1000 s, 6 elements, h = H = 0.05 s (20000 steps, ~30 s wall).
+    Expected: checks (i)-(iv); growth rate (orchestrator.sweep.growth_rate on tip z) within 10 % of the
+    one-mode prediction +1.007e-3 1/s (measured over 100 s: 1.021e-3 at h = 0.05, 1.017e-3 at 0.02);
+    no blow-up from the scheme: the per-period oscillation amplitude A_k = (max - min)/2 of tip z over
+    period k stays below A_1 exp(1.1 sigma_pred (t_k - t_1)) x 1.05 (the physical envelope with the 10 %
+    rate tolerance, 5 % for the drift of the mean within the first period)."""
+    res = _run("heated_cantilever.toml", ["run.end_time=1000", "boom.elements=6",
+                                          "solver.time_step=0.05", "run.communication_step=0.05"])
+    _check_numerics(res)
+    t, z = _col(res, "time"), _col(res, "tip_deflection_z")
+    fit = growth_rate(t, z)
+    print(f"flutter 1000 s: rate {fit.rate:.4e} 1/s, period {fit.period:.3f} s, peaks {fit.peaks}")
+    assert fit.rate == pytest.approx(FLUTTER_RATE, rel=0.10)
+    k = np.floor(t / fit.period).astype(int)
+    full = np.arange(k.max())                        # complete periods only
+    amp = np.array([0.5 * np.ptp(z[k == j]) for j in full])
+    tk = (full + 0.5) * fit.period
+    bound = amp[0] * np.exp(1.1 * FLUTTER_RATE * (tk - tk[0])) * 1.05
+    print(f"flutter: A_1 = {amp[0]:.4e} m, A_last = {amp[-1]:.4e} m, max A/bound = {np.max(amp / bound):.3f}")
+    assert np.all(amp <= bound)
+
+
+def test_thermal_shock_10x_flux_sun_switched_on_mid_deployment():
+    """scenes/default.toml (heated hard start, 3 rpm, beta = 80 deg, 10 elements) with solar_flux = 13500
+    W/m2 (10x Table 1) and sun_on_time = 20 s (mid-deployment), 0-24 s, h = H = 0.01 s.  ~8 s wall.
+    Expected: checks (i)-(iv); before 20 s no solar load: T1 = 0 exactly and the tip T0 (a material point
+    deployed at t = 0, far (>> the 1 cm conduction length sqrt(k t/(rho c))) from the root) follows
+    radiative_cooling (closed form): cooling within 3 % of the closed-form drop
+    (measured 1.5 % faster, 0.020 K of 1.28 K, while deploying; the fixed boom of the shadowed test matches
+    to 1e-3 K: NOT explained here, possibly the moving-mesh K_c coupling of the tip node); after the switch-on the tip T0 rises by the uniform-wall ODE
+    rho c h dT/dt = alpha_s S/pi - sigma eps T^4 with S = S0 cos(80 deg) (Eq. 33 for the straight boom),
+    integrated over 20-24 s: rise within 10 % (the deflection tilts r_z: S = S0 (cos b + sin b w'), and
+    the thermal bending towards -z reaches |w'| ~ 1.5 |z|/L ~ 8e-3 at the tip, i.e. up to -4.5 % of the
+    load; measured rise 1.50 K vs 1.57 K); and T1 at the tip > 0 (the sunlit +z side is hotter)."""
+    from scipy.integrate import solve_ivp
+    res = _run("default.toml", ["run.end_time=24", "heating.solar_flux=13500", "heating.sun_on_time=20"])
+    _check_numerics(res)
+    t, T0, T1 = _col(res, "time"), _col(res, "T0[11]"), _col(res, "T1[11]")
+    before = t <= 20.0
+    assert np.all(T1[before] == 0.0)
+    drop, drop_cf = 290.0 - T0[before], 290.0 - radiative_cooling(290.0, t[before])
+    print(f"shock: pre-sun cooling at 20 s {drop[-1]:.4f} K vs closed form {drop_cf[-1]:.4f} K")
+    assert np.all(np.abs(drop - drop_cf) <= 0.03 * drop_cf[-1])
+    S = 13500.0 * math.cos(math.radians(80.0))
+    i20 = int(np.argmin(np.abs(t - 20.0)))
+    sol = solve_ivp(lambda _, y: (ALPHA_S * S / math.pi - SIGMA_SB * EPS * y**4) / (RHO * C_HEAT * H_WALL),
+                    (20.0, 24.0), [T0[i20]], rtol=1e-10, atol=1e-10)
+    rise_expected, rise = sol.y[0, -1] - T0[i20], T0[-1] - T0[i20]
+    print(f"shock: tip T0 rise {rise:.4f} K, straight-boom ODE {rise_expected:.4f} K")
+    assert rise == pytest.approx(rise_expected, rel=0.10)
+    assert T1[-1] > 0.0
+
+
+def test_abrupt_start_and_stop_of_deployment():
+    """scenes/deploy_noheat_0rpm.toml (free hub, 0 rpm, no heat, 10 elements from 0.1 m) with
+    deployment.acceleration = 0: the speed jumps 0 -> 0.2 m/s at t = 0 and 0.2 -> 0 at 37 s
+    (L = 0.1 + 0.2 t reaches 7.5 m at 37 s), 0-45 s, h = H = 0.01 s.  ~9 s wall.
+    Expected: checks (i)-(iv); boom_length = min(0.1 + 0.2 t, 7.5) to 1e-12 and boom_length_rate 0.2 then
+    exactly 0 after 37 s; after the stop no energy enters the system (free hub, no heat, no external load:
+    the length programme does work only while it moves), so kinetic + strain energy may only decrease by
+    the algorithmic damping of generalized-alpha (rho_inf = 0.8): max over t > 37.1 s of E(t)/E(37.1 s) - 1
+    < 1e-3 (generalized-alpha is not exactly energy conserving; its energy oscillation is O(h^2) of E)."""
+    res = _run("deploy_noheat_0rpm.toml", ["run.end_time=45", "deployment.acceleration=0"])
+    _check_numerics(res)
+    t, L, Ld = _col(res, "time"), _col(res, "boom_length"), _col(res, "boom_length_rate")
+    np.testing.assert_allclose(L, np.minimum(0.1 + 0.2 * t, 7.5), rtol=1e-12, atol=1e-12)
+    assert np.all(Ld[t >= 37.0 + 1e-9] == 0.0) and np.all(Ld[(t > 0) & (t < 37.0 - 1e-9)] == 0.2)
+    E = _col(res, "kinetic_energy") + _col(res, "strain_energy")
+    after = t >= 37.1
+    growth = np.max(E[after] / E[after][0]) - 1.0
+    print(f"abrupt stop: E(37.1) = {E[after][0]:.4e} J, max relative rise after {growth:.2e}, "
+          f"E(45)/E(37.1) = {E[-1] / E[after][0]:.6f}")
+    assert growth < 1e-3
+
+
+def test_boom_turned_away_from_the_sun_is_shadowed():
+    """scenes/heated_cantilever.toml (clamped 7.5 m tube, coupled heating) with heating.incidence_deg = 180:
+    S0_vec = S0 (0, 0, +1), so S = -S0 r_z.z/|r_z| < 0 at every node of the (nearly straight) boom, clamped
+    to 0 (tube_heat module docstring: a section turned away is not cooled by the sun).  1 mm initial tip
+    deflection, 6 elements, 0-20 s, defaults h = H = 0.01 s.  ~3 s wall.
+    Expected: checks (i)-(iv); shadowed_nodes = 7 (all n + 1 nodes) after the first step; T1 = 0 everywhere
+    (no load); the tip T0 follows radiative_cooling (closed form) to 0.02 K (6 elements of 1.25 m: the root
+    node's fixed 290 K reaches the tip node only through the consistent capacity/conduction coupling of
+    one element); no thermal bending: |tip z| <= its initial 1 mm (free vibration only)."""
+    res = _run("heated_cantilever.toml", ["run.end_time=20", "boom.elements=6", "heating.incidence_deg=180",
+                                          "boom.initial_tip_deflection=0.001"])
+    _check_numerics(res)
+    t = _col(res, "time")
+    assert np.all(_col(res, "shadowed_nodes")[1:] == 7)
+    for k in range(1, 8):
+        assert np.all(_col(res, f"T1[{k}]") == 0.0)
+    dT = _col(res, "T0[7]") - radiative_cooling(290.0, t)
+    print(f"shadowed: max |T0_tip - closed form| = {np.max(np.abs(dT)):.4f} K")
+    assert np.max(np.abs(dT)) < 0.02
+    assert np.max(np.abs(_col(res, "tip_deflection_z"))) <= 0.001 * (1 + 1e-9)
+
+
+def test_nonconverging_iterative_coupling_is_reported():
+    """scenes/heated_cantilever.toml, 6 elements, 0-2 s, run.coupling = "iterative" with
+    coupling_max_iterations = 1 and coupling_tolerance = 1e-14 K (below what one pass can reach: the
+    temperatures still change by ~1e-8 K between passes).  ~1 s wall.
+    Expected (orchestrator/master.py docstring): the run completes, run.json reports nonconverged_steps =
+    every one of the 200 steps, warnings names run.coupling_max_iterations, a RuntimeWarning is issued, and
+    the recorded coupling_residual (the last iterate change) is >= the tolerance at those steps."""
+    with pytest.warns(RuntimeWarning, match="coupling_max_iterations"):
+        res = _run("heated_cantilever.toml", ["run.end_time=2", "boom.elements=6", "run.coupling=iterative",
+                                              "run.coupling_max_iterations=1", "run.coupling_tolerance=1e-14"],
+                   expect_warning=True)
+    _check_numerics(res)
+    c = res.info["coupling"]
+    assert c["nonconverged_steps"] == res.info["steps"]["planned"] == 200
+    assert any("coupling_max_iterations" in w for w in res.info["warnings"])
+    assert np.all(_col(res, "coupling_residual")[1:] >= 1e-14)
