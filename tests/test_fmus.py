@@ -647,55 +647,7 @@ def test_five_element_build_has_six_nodes(tmp_path):
         assert "T0[7]" not in r["names"] and math.isfinite(r["T0_6"])
 
 
-C_HOST = r"""
-#include <dlfcn.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <unistd.h>
-#include "fmi2Functions.h"
-
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...) {
-    va_list args; va_start(args, message);
-    fprintf(stderr, "[%d] ", (int)status); vfprintf(stderr, message, args); fprintf(stderr, "\n");
-    va_end(args);
-}
-
-#define LOAD(T, f) T *f = (T *)dlsym(lib, #f); if (!f) { fprintf(stderr, "missing %s\n", #f); return 2; }
-
-int main(int argc, char **argv) {
-    /* argv: shared library, resources URI, guid, vr(boom.initial_length), vr(T0 of the tip), steps, dt */
-    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { fprintf(stderr, "dlopen: %s\n", dlerror()); return 2; }
-    LOAD(fmi2InstantiateTYPE, fmi2Instantiate) LOAD(fmi2SetupExperimentTYPE, fmi2SetupExperiment)
-    LOAD(fmi2EnterInitializationModeTYPE, fmi2EnterInitializationMode)
-    LOAD(fmi2ExitInitializationModeTYPE, fmi2ExitInitializationMode)
-    LOAD(fmi2SetRealTYPE, fmi2SetReal) LOAD(fmi2GetRealTYPE, fmi2GetReal) LOAD(fmi2DoStepTYPE, fmi2DoStep)
-    LOAD(fmi2TerminateTYPE, fmi2Terminate) LOAD(fmi2FreeInstanceTYPE, fmi2FreeInstance)
-    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = fmi2Instantiate("c_host", fmi2CoSimulation, argv[3], argv[2], &cb, fmi2False, fmi2True);
-    if (!c) { fprintf(stderr, "instantiate failed\n"); return 3; }
-    fmi2ValueReference vr_len = (fmi2ValueReference)atoi(argv[4]), vr_tip = (fmi2ValueReference)atoi(argv[5]);
-    int steps = atoi(argv[6]); double dt = atof(argv[7]), length = 7.5, t = 0.0, tip;
-    if (fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning) return 4;
-    if (fmi2EnterInitializationMode(c) > fmi2Warning) return 4;
-    if (fmi2SetReal(c, &vr_len, 1, &length) > fmi2Warning) return 4;
-    if (fmi2ExitInitializationMode(c) > fmi2Warning) return 4;
-    for (int i = 0; i < steps; i++, t += dt)
-        if (fmi2DoStep(c, t, dt, fmi2True) > fmi2Warning) return 5;
-    if (fmi2GetReal(c, &vr_tip, 1, &tip) > fmi2Warning) return 6;
-    printf("%.17g\n", tip);
-    fmi2Terminate(c);
-    fmi2FreeInstance(c);
-    /* pythonfmu 0.7.0 frees its static PyState in the C++ exit handlers and then touches it again in the
-       library destructor (use-after-free, seen with valgrind); with numpy loaded the corrupted heap aborts
-       the process at exit.  Every result is out by now, so leave without running the exit handlers. */
-    fflush(stdout);
-    _exit(0);
-}
-"""
+C_HOST = Path(__file__).parent / "c_host" / "boom_thermal_host.c"   # the generic host of test_c_host.py
 
 
 def test_non_python_host_loads_the_fmu(built, tmp_path):
@@ -714,16 +666,16 @@ def test_non_python_host_loads_the_fmu(built, tmp_path):
         zf.extractall(unzipped)
     md = model_description(fmu)
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    (tmp_path / "host.c").write_text(C_HOST)
     headers = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run([cc, "-I", str(headers), str(tmp_path / "host.c"), "-ldl", "-o", str(tmp_path / "host")],
+    subprocess.run([cc, "-I", str(headers), str(C_HOST), "-ldl", "-o", str(tmp_path / "host")],
                    check=True, capture_output=True, timeout=60)
     site = [p for p in sys.path if p.endswith("site-packages")]
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
     env.update(LD_PRELOAD=str(libpython), PYTHONHOME=sys.base_prefix, PYTHONPATH=os.pathsep.join(site))
     proc = subprocess.run([str(tmp_path / "host"), str(unzipped / "binaries" / "linux64" / "BoomThermal.so"),
-                           (unzipped / "resources").as_uri(), md.guid, str(vr["boom.initial_length"]),
-                           str(vr["T0[11]"]), "10", "0.1"], env=env, capture_output=True, text=True, timeout=120)
+                           (unzipped / "resources").as_uri(), md.guid, "10", "0.1",
+                           f"set:{vr['boom.initial_length']}=7.5", f"get:{vr['T0[11]']}"],
+                          env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     c_tip = float(proc.stdout.strip())
     r = run_host(f'''
