@@ -8,6 +8,12 @@ outputs), publishes node arrays as ``name[k]`` / ``name[k,i]`` (indices from 1) 
 numpy arrays, validates values as they arrive, advances the kernel in ``do_step``, and saves, restores and
 serialises the whole solver state.
 
+Batch access. The node arrays are views of one flat input array and one flat output array per type, so an
+fmi2GetReal/GetInteger of outputs or an fmi2SetReal of finite inputs (what a co-simulation master does every
+step) is one numpy gather or scatter instead of one Python getter or setter per variable. Any other call
+(parameters, a mix of causalities, a non-finite value) takes pythonfmu's per-variable path, with the same checks
+and messages.
+
 Module name. ``build_fmus.py`` ships this file inside every FMU as ``<script>_support.py``, so that each FMU has
 its own name. With pythonfmu 0.7.0 and fmpy 0.3.32, two FMUs in one process that bundle a module of the same name
 end up sharing whichever copy was imported first. In the repository (tests, build time) it is ``fmus.fmu_support``.
@@ -240,12 +246,20 @@ class BoomFmuBase(Fmi2Slave):
         self._inputs: dict[str, np.ndarray] = {}
         self._touched: dict[str, np.ndarray] = {}
         self._outputs: dict[str, np.ndarray] = {}
+        # Flat storage behind the node arrays, so that a batch fmi2Get/SetReal is one numpy gather/scatter
+        # (see get_real): value reference -> position in the flat input, real-output or integer-output array.
+        self._in_pos: dict[int, int] = {}
+        self._real_out_pos: dict[int, int] = {}
+        self._int_out_pos: dict[int, int] = {}
+        self._follows = {spec.name: spec.follows for spec in self.INPUTS}
+        self._batch_plans: dict[tuple, Any] = {}
         for p in self.PARAMETERS:
             self._register_parameter(p)
         for spec in self.INPUTS:
             self._register_input(spec)
         for spec in self.OUTPUTS:
             self._register_output(spec)
+        self._flatten_arrays()
         self._check_kernel_files()
 
     # ------------------------------------------------------------------ hooks for subclasses
@@ -273,12 +287,54 @@ class BoomFmuBase(Fmi2Slave):
             for obj in (type(self), self, self.log_queue):
                 ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
 
-    set_real = _fmi_entry(Fmi2Slave.set_real)
+    def _batch_plan(self, kind: str, vrs) -> np.ndarray | None:
+        """Flat positions of ``vrs`` if every one is of ``kind`` ("in", "real_out", "int_out"), else None."""
+        key = (kind, tuple(vrs))
+        plan = self._batch_plans.get(key, False)
+        if plan is False:
+            table = {"in": self._in_pos, "real_out": self._real_out_pos, "int_out": self._int_out_pos}[kind]
+            try:
+                plan = np.array([table[vr] for vr in key[1]], dtype=np.intp)
+            except (KeyError, TypeError):
+                plan = None
+            if len(self._batch_plans) < 64:   # a host uses a few fixed lists; do not grow without bound
+                self._batch_plans[key] = plan
+        return plan
+
+    @_fmi_entry
+    def get_real(self, vrs):
+        """fmi2GetReal. Outputs only: one gather from the flat array; anything else: pythonfmu's per-variable path."""
+        plan = self._batch_plan("real_out", vrs)
+        if plan is None:
+            return Fmi2Slave.get_real(self, vrs)
+        self._ensure_model()
+        return self._real_out[plan].tolist()
+
+    @_fmi_entry
+    def get_integer(self, vrs):
+        """fmi2GetInteger, batched like get_real."""
+        plan = self._batch_plan("int_out", vrs)
+        if plan is None:
+            return Fmi2Slave.get_integer(self, vrs)
+        self._ensure_model()
+        return self._int_out[plan].tolist()
+
+    @_fmi_entry
+    def set_real(self, vrs, values):
+        """fmi2SetReal. Inputs only, all finite: one scatter into the flat array; anything else (parameters, a
+        non-finite value that must be reported by name): pythonfmu's per-variable path through the setters."""
+        plan = self._batch_plan("in", vrs)
+        if plan is not None:
+            vals = np.array(values, dtype=float)
+            if vals.shape == plan.shape and np.isfinite(vals).all():
+                self._in_flat[plan] = vals
+                self._touched_flat[plan] = True
+                return
+        Fmi2Slave.set_real(self, vrs, values)
+
     set_integer = _fmi_entry(Fmi2Slave.set_integer)
     set_boolean = _fmi_entry(Fmi2Slave.set_boolean)
     set_string = _fmi_entry(Fmi2Slave.set_string)
-    get_real = _fmi_entry(Fmi2Slave.get_real)
-    get_integer = _fmi_entry(Fmi2Slave.get_integer)
     get_boolean = _fmi_entry(Fmi2Slave.get_boolean)
     get_string = _fmi_entry(Fmi2Slave.get_string)
     setup_experiment = _fmi_entry(Fmi2Slave.setup_experiment)
@@ -308,8 +364,10 @@ class BoomFmuBase(Fmi2Slave):
         self._inputs[spec.name] = np.array(np.broadcast_to(np.asarray(spec.start if spec.start is not None
                                                                         else np.nan, float), shape))
         self._touched[spec.name] = np.zeros(shape, bool)
-        for idx, sub in _labels(shape):
+        offset = sum(a.size for a in self._inputs.values()) - self._inputs[spec.name].size
+        for k, (idx, sub) in enumerate(_labels(shape)):
             vname = f"{spec.name}{sub}"
+            self._in_pos[len(self.vars)] = offset + k
             self.register_variable(Real(
                 vname, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                 description=f"{spec.description} [{spec.unit}]",
@@ -319,7 +377,11 @@ class BoomFmuBase(Fmi2Slave):
     def _register_output(self, spec: Output):
         shape = SHAPES[spec.shape](self.elements)
         self._outputs[spec.name] = np.zeros(shape, int if spec.integer else float)
-        for idx, sub in _labels(shape):
+        positions = self._int_out_pos if spec.integer else self._real_out_pos
+        offset = sum(self._outputs[o.name].size for o in self.OUTPUTS[:self.OUTPUTS.index(spec)]
+                     if o.integer == spec.integer)
+        for k, (idx, sub) in enumerate(_labels(shape)):
+            positions[len(self.vars)] = offset + k
             desc = f"{spec.description} [{spec.unit}]"
             getter = lambda n=spec.name, i=idx: self._output_value(n, i)
             if spec.integer:
@@ -329,6 +391,26 @@ class BoomFmuBase(Fmi2Slave):
                 var = Real(f"{spec.name}{sub}", causality=Fmi2Causality.output,
                            variability=Fmi2Variability.continuous, description=desc, getter=getter)
             self.register_variable(var, nested=False)
+
+    def _flatten_arrays(self):
+        """Re-seat the input, touched and output arrays as views of flat arrays (registration order)."""
+        def flat(arrays, dtype):
+            out = np.zeros(sum(a.size for a in arrays.values()), dtype)
+            offset = 0
+            for name, a in arrays.items():
+                view = out[offset:offset + a.size].reshape(a.shape)
+                view[...] = a
+                arrays[name] = view
+                offset += a.size
+            return out
+        self._in_flat = flat(self._inputs, float)
+        self._touched_flat = flat(self._touched, bool)
+        reals = {o.name: self._outputs[o.name] for o in self.OUTPUTS if not o.integer}
+        ints = {o.name: self._outputs[o.name] for o in self.OUTPUTS if o.integer}
+        self._real_out = flat(reals, float)
+        self._int_out = flat(ints, int)
+        self._outputs.update(reals)
+        self._outputs.update(ints)
 
     # ------------------------------------------------------------------ setters and getters
     def _set_parameter(self, p: Parameter, value):
@@ -360,10 +442,10 @@ class BoomFmuBase(Fmi2Slave):
         self._touched[name][idx] = True
 
     def _effective_input(self, name: str) -> np.ndarray:
-        spec = next(s for s in self.INPUTS if s.name == name)
-        if spec.follows is None:
+        follows = self._follows[name]
+        if follows is None or self._touched[name].all():
             return self._inputs[name]
-        return np.where(self._touched[name], self._inputs[name], float(self._par[spec.follows]))
+        return np.where(self._touched[name], self._inputs[name], float(self._par[follows]))
 
     def _output_value(self, name: str, idx: tuple):
         self._ensure_model()
@@ -382,14 +464,21 @@ class BoomFmuBase(Fmi2Slave):
         self.model, self.state, self._built_par = model, state, dict(self._par)
         self._refresh_outputs()
 
+    def _kernel_outputs(self) -> dict:
+        """The kernel outputs that OUTPUTS publish (hook: a kernel may compute fewer than ``outputs``)."""
+        return self.model.outputs(self.state)
+
     def _refresh_outputs(self):
-        out = self.model.outputs(self.state)
+        out = self._kernel_outputs()
         for spec in self.OUTPUTS:
-            value = np.asarray(out[spec.key]) * spec.scale
-            if value.shape != self._outputs[spec.name].shape:
-                raise ValueError(f"kernel output {spec.key!r} has shape {value.shape}, "
-                                 f"expected {self._outputs[spec.name].shape}")
-            self._outputs[spec.name] = value.astype(int) if spec.integer else value.astype(float)
+            value = out[spec.key]
+            if spec.scale != 1.0:
+                value = np.asarray(value) * spec.scale
+            target = self._outputs[spec.name]
+            if np.shape(value) != target.shape:
+                raise ValueError(f"kernel output {spec.key!r} has shape {np.shape(value)}, "
+                                 f"expected {target.shape}")
+            target[...] = value     # in place (a view of the flat array); integer outputs truncate like astype(int)
 
     @_fmi_entry
     def exit_initialization_mode(self):
@@ -408,7 +497,7 @@ class BoomFmuBase(Fmi2Slave):
             if abs(t_state - current_time) > TIME_TOL * max(1.0, abs(current_time)):
                 raise ValueError(f"currentCommunicationPoint = {current_time!r} s, but the FMU state is at "
                                  f"t = {t_state!r} s (restore the matching FMU state first)")
-        kernel_inputs = self._kernel_inputs({name: self._effective_input(name).copy() for name in self._inputs})
+        kernel_inputs = self._kernel_inputs({name: np.array(self._effective_input(name)) for name in self._inputs})
         try:
             state = self.model.advance(self.state, t_end, kernel_inputs)
         except self.SOLVER_ERRORS as err:
@@ -453,9 +542,9 @@ class BoomFmuBase(Fmi2Slave):
                              f"not to {self.MODEL_NAME} with {self.elements}")
         self._reset_solver_caches()
         self._par = dict(state["parameters"])
-        for k in self._inputs:
-            self._inputs[k] = state["inputs"][k].copy()
-            self._touched[k] = state["touched"][k].copy()
+        for k in self._inputs:     # in place: the arrays are views of the flat storage
+            self._inputs[k][...] = state["inputs"][k]
+            self._touched[k][...] = state["touched"][k]
         if state["initialized"]:
             self._initialized = False        # lets _ensure_model rebuild if the parameters differ
             self._ensure_model()
@@ -600,6 +689,10 @@ class ThermalFmuBase(BoomFmuBase):
     @staticmethod
     def kernel_time(state):
         return state.t
+
+    def _kernel_outputs(self):
+        # The published fields only: the powers and energy of TubeHeat.outputs are not FMU outputs.
+        return self.model.field_outputs(self.state)
 
     def _kernel_inputs(self, inputs):
         return self.INPUTS_TYPE(rz=inputs["rz"], boom_length=float(inputs["boom_length"]),

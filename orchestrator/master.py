@@ -63,6 +63,26 @@ _NODE = re.compile(r"^(T[012])\[(\d+)\]$")
 # --------------------------------------------------------------------------------------------------
 # One FMU
 # --------------------------------------------------------------------------------------------------
+def _fmi_function(fmu, name: str):
+    """``fmu.<name>`` as a plain callable(*args) that raises fmpy's FMICallException above fmi2Warning.
+
+    Without an fmpy call logger this is the ctypes function itself plus the status check (fmpy's own
+    wrapper adds two Python calls and a logger test to every call); with a logger it is fmpy's wrapper.
+    """
+    from fmpy.fmi1 import FMICallException
+    wrapped = getattr(fmu, name)
+    c_fun = getattr(fmu, "_functions", {}).get(name)
+    if c_fun is None or getattr(fmu, "fmiCallLogger", None) is not None:
+        return wrapped
+
+    def call(*args):
+        status = c_fun(*args)
+        if status > 1:                      # fmi2Warning: fmpy does not raise either
+            raise FMICallException(function=name, status=status)
+        return status
+    return call
+
+
 class _Block:
     """Preallocated value-reference and value buffers for one vectorised fmi2Get/SetReal call."""
 
@@ -73,18 +93,22 @@ class _Block:
         self.vr = (fmi2ValueReference * self.n)(*vrs)
         self.buf = (ctype * self.n)()
         self.view = np.ctypeslib.as_array(self.buf) if self.n else np.empty(0)
-        self._get = getattr(fmu, f"fmi2Get{kind}")
-        self._set = getattr(fmu, f"fmi2Set{kind}")
+        self._get = _fmi_function(fmu, f"fmi2Get{kind}")
+        self._set = _fmi_function(fmu, f"fmi2Set{kind}")
         self.fmu = fmu
         self.timer = timer if timer is not None else [0.0]   # accumulated time inside the FMI call [s]
         self.current, self.role = (current if current is not None else {}), role   # who is being called
 
+    def fetch(self) -> None:
+        """fmi2Get<kind> into ``view`` (no copy)."""
+        self.current["role"] = self.role
+        c0 = time.perf_counter()
+        self._get(self.fmu.component, self.vr, self.n, self.buf)
+        self.timer[0] += time.perf_counter() - c0
+
     def get(self) -> np.ndarray:
         if self.n:
-            self.current["role"] = self.role
-            c0 = time.perf_counter()
-            self._get(self.fmu.component, self.vr, self.n, self.buf)
-            self.timer[0] += time.perf_counter() - c0
+            self.fetch()
         return self.view.astype(float)
 
     def set(self, values) -> None:
@@ -94,6 +118,25 @@ class _Block:
             c0 = time.perf_counter()
             self._set(self.fmu.component, self.vr, self.n, self.buf)
             self.timer[0] += time.perf_counter() - c0
+
+
+class _Gather:
+    """All recordable outputs of one FMU as one float array: its Real, Integer and Boolean blocks in order."""
+
+    def __init__(self, blocks):
+        self.n = sum(b.n for b in blocks)
+        self.parts, offset = [], 0
+        for b in blocks:
+            if b.n:
+                self.parts.append((b, slice(offset, offset + b.n)))
+            offset += b.n
+
+    def get(self) -> np.ndarray:
+        y = np.empty(self.n)
+        for b, where in self.parts:
+            b.fetch()
+            y[where] = b.view
+        return y
 
 
 class Participant:
@@ -553,27 +596,24 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
             groups = {k: [v for v in vs if v.type == k] for k in ("Real", "Integer", "Boolean")}
             order = [v.name for k in ("Real", "Integer", "Boolean") for v in groups[k]]
             perm = np.array([order.index(v.name) for v in vs], dtype=int)   # back to md order
-            return [block(parts[role], [v.name for v in groups[k]], k) for k in groups], perm, order
+            return _Gather([block(parts[role], [v.name for v in groups[k]], k) for k in groups]), perm, order
 
-        s_blocks, s_perm, s_order = out_blocks(STRUCTURAL)
+        s_gather, s_perm, s_order = out_blocks(STRUCTURAL)
         newton_idx = s_order.index("newton_iterations") if "newton_iterations" in s_order else None
         cres_idx = s_order.index("constraint_residual") if "constraint_residual" in s_order else None
-
-        def get_s():
-            return np.concatenate([b.get() for b in s_blocks])
+        get_s = s_gather.get
 
         y_s = get_s()
         if heated:
             th = parts[THERMAL]
             idx_s2t = np.array([s_order.index(n) for n in plan.s_to_t], dtype=int)
-            rz_mask = np.array([n.startswith("rz[") for n in plan.s_to_t], dtype=bool)
+            rz_sel = np.flatnonzero([n.startswith("rz[") for n in plan.s_to_t])   # rz among the s->t inputs
+            idx_rz = idx_s2t[rz_sel]
             t_in = block(th, plan.s_to_t)
             s_in = block(s, plan.t_to_s)
-            t_blocks, t_perm, t_order = out_blocks(THERMAL)
+            t_gather, t_perm, t_order = out_blocks(THERMAL)
             idx_t2s = np.array([t_order.index(n) for n in plan.t_to_s], dtype=int)
-
-            def get_t():
-                return np.concatenate([b.get() for b in t_blocks])
+            get_t = t_gather.get
 
             t_in.set(y_s[idx_s2t])
             current["role"] = THERMAL
@@ -582,15 +622,28 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
             s_in.set(y_t[idx_t2s])
         clock["setup"] = time.perf_counter() - wall0
 
+        row = np.empty(len(columns))       # one CSV row, filled in place: time, structural, thermal, coupling
+        s_cols = slice(1, 1 + len(s_perm))
+        t_cols = slice(s_cols.stop, s_cols.stop + len(t_perm)) if heated else None
+
         def record(t, extra=()):
-            row = [t, *y_s[s_perm]]
+            row[0] = t
+            row[s_cols] = y_s[s_perm]
             if heated:
-                row += [*y_t[t_perm], *extra]
+                row[t_cols] = y_t[t_perm]
+                row[t_cols.stop:] = extra
             recorder.append(row)
+
+        def res_max(a, b):
+            """max |a - b| (0 for no entries), as np.max(np.abs(a - b), initial=0.0)."""
+            return float(np.abs(a - b).max()) if len(a) else 0.0
 
         record(0.0, (0.0, 0.0, 0.0))
         fs = s.fmu
         ft = parts[THERMAL].fmu if heated else None
+        s_step = _fmi_function(fs, "fmi2DoStep")
+        t_step_call = _fmi_function(ft, "fmi2DoStep") if heated else None
+        cs, ct = fs.component, (ft.component if heated else None)
         tol, kmax = scene["run.coupling_tolerance"], scene["run.coupling_max_iterations"]
         no_rollback = scheme != "iterative"
         last_json = time.perf_counter()
@@ -602,7 +655,7 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
             # One communication step: set inputs -> do_step -> get outputs, in the scheme's order.
             if not heated:
                 current["role"] = STRUCTURAL
-                c0 = perf(); fs.doStep(t, h, no_rollback); t_step[STRUCTURAL] += perf() - c0
+                c0 = perf(); s_step(cs, t, h, no_rollback); t_step[STRUCTURAL] += perf() - c0
                 y_s = get_s()
                 extra = ()
             elif scheme == "jacobi":
@@ -610,24 +663,24 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                 t_in.set(u_t)
                 s_in.set(u_s)
                 current["role"] = THERMAL
-                c0 = perf(); ft.doStep(t, h, True); t_step[THERMAL] += perf() - c0
+                c0 = perf(); t_step_call(ct, t, h, True); t_step[THERMAL] += perf() - c0
                 current["role"] = STRUCTURAL
-                c0 = perf(); fs.doStep(t, h, True); t_step[STRUCTURAL] += perf() - c0
+                c0 = perf(); s_step(cs, t, h, True); t_step[STRUCTURAL] += perf() - c0
                 y_t, y_s = get_t(), get_s()
-                res = float(np.max(np.abs(y_t[idx_t2s] - u_s), initial=0.0))
-                res_rz = float(np.max(np.abs(y_s[idx_s2t] - u_t)[rz_mask], initial=0.0))
+                res = res_max(y_t[idx_t2s], u_s)
+                res_rz = res_max(y_s[idx_rz], u_t[rz_sel])
                 extra = (res, res_rz, 1)
             elif scheme == "gauss-seidel":
                 u_t = y_s[idx_s2t]
                 t_in.set(u_t)
                 current["role"] = THERMAL
-                c0 = perf(); ft.doStep(t, h, True); t_step[THERMAL] += perf() - c0
+                c0 = perf(); t_step_call(ct, t, h, True); t_step[THERMAL] += perf() - c0
                 y_t = get_t()
                 s_in.set(y_t[idx_t2s])
                 current["role"] = STRUCTURAL
-                c0 = perf(); fs.doStep(t, h, True); t_step[STRUCTURAL] += perf() - c0
+                c0 = perf(); s_step(cs, t, h, True); t_step[STRUCTURAL] += perf() - c0
                 y_s = get_s()
-                res_rz = float(np.max(np.abs(y_s[idx_s2t] - u_t)[rz_mask], initial=0.0))
+                res_rz = res_max(y_s[idx_rz], u_t[rz_sel])
                 extra = (0.0, res_rz, 1)
             else:                                         # iterative
                 current["role"] = STRUCTURAL
@@ -636,12 +689,12 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                 c0 = perf(); st_t = ft.getFMUstate(); t_state[THERMAL] += perf() - c0
                 # pass 1 = Gauss-Seidel
                 t_in.set(y_s[idx_s2t])
-                c0 = perf(); ft.doStep(t, h, False); t_step[THERMAL] += perf() - c0
+                c0 = perf(); t_step_call(ct, t, h, False); t_step[THERMAL] += perf() - c0
                 y_t = get_t()
                 T_held = y_t[idx_t2s]
                 s_in.set(T_held)
                 current["role"] = STRUCTURAL
-                c0 = perf(); fs.doStep(t, h, False); t_step[STRUCTURAL] += perf() - c0
+                c0 = perf(); s_step(cs, t, h, False); t_step[STRUCTURAL] += perf() - c0
                 y_s = get_s()
                 k = 1
                 while True:
@@ -649,10 +702,10 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                     current["role"] = THERMAL
                     c0 = perf(); ft.setFMUstate(st_t); t_state[THERMAL] += perf() - c0
                     t_in.set(y_s[idx_s2t])
-                    c0 = perf(); ft.doStep(t, h, False); t_step[THERMAL] += perf() - c0
+                    c0 = perf(); t_step_call(ct, t, h, False); t_step[THERMAL] += perf() - c0
                     y_t = get_t()
                     T_new = y_t[idx_t2s]
-                    res = float(np.max(np.abs(T_new - T_held), initial=0.0))
+                    res = res_max(T_new, T_held)
                     if res < tol:
                         break
                     if k >= kmax:
@@ -661,7 +714,7 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                     current["role"] = STRUCTURAL
                     c0 = perf(); fs.setFMUstate(st_s); t_state[STRUCTURAL] += perf() - c0
                     s_in.set(T_new)
-                    c0 = perf(); fs.doStep(t, h, False); t_step[STRUCTURAL] += perf() - c0
+                    c0 = perf(); s_step(cs, t, h, False); t_step[STRUCTURAL] += perf() - c0
                     y_s = get_s()
                     T_held = T_new
                     k += 1

@@ -4,7 +4,8 @@
 variable name (``tip_deflection_z``, ``T0[3]``, ``rz[2,3]``; ``role.name`` only when two FMUs output
 the same name), then the master's coupling columns.  Names containing a comma are quoted (RFC 4180),
 numbers are written with 17 significant digits so the file round-trips the in-memory doubles exactly.
-Each row is flushed as soon as it is complete, so a killed run keeps everything it computed.
+Each row reaches the file as soon as it is complete (one unbuffered write per row), so a killed run keeps
+everything it computed.
 
 ``run.json`` is rewritten atomically (temporary file + rename) at the start, now and then during the
 run, and at the end, so it is always a complete JSON document.
@@ -41,25 +42,30 @@ class Recorder:
         self.columns = list(columns)
         self.data = np.full((max_rows, len(self.columns)), np.nan)
         self.rows = 0
-        self._fmt = ",".join([ROW_FORMAT] * len(self.columns)) + "\n"
+        # bytes %-formatting gives the same digits as str's; the file is written unbuffered, one write per row
+        self._fmt = (",".join([ROW_FORMAT] * len(self.columns)) + "\n").encode("ascii")
         self._file = None
         if out_dir is not None:
             out_dir.mkdir(parents=True, exist_ok=True)
-            self._file = open(out_dir / "results.csv", "w", encoding="utf-8", newline="")
+            self._file = open(out_dir / "results.csv", "wb", buffering=0)
             header = io.StringIO()
             csv.writer(header, lineterminator="\n").writerow(self.columns)
-            self._file.write(header.getvalue())
-            self._file.flush()
+            self._write(header.getvalue().encode("utf-8"))
+
+    def _write(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:                        # a raw write may be partial
+            view = view[self._file.write(view):]
 
     def append(self, row) -> None:
-        """Store one row (a sequence of floats in column order) and flush it to the CSV."""
+        """Store one row (a sequence of floats in column order) and write it to the CSV."""
         if self.rows == self.data.shape[0]:
             self.data = np.vstack([self.data, np.full_like(self.data, np.nan)])
-        self.data[self.rows] = row
+        stored = self.data[self.rows]
+        stored[:] = row
         self.rows += 1
         if self._file is not None:
-            self._file.write(self._fmt % tuple(self.data[self.rows - 1]))
-            self._file.flush()
+            self._write(self._fmt % tuple(stored.tolist()))
 
     def close(self) -> None:
         """Close the CSV file (rows stay available in memory)."""

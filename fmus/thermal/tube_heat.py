@@ -93,6 +93,7 @@ NEWTON_FAIL_SHRINK = 0.5  # a sub-step whose Newton fails is retried with half t
 MIN_TIME_STEP = 1e-9  # s; a sub-step that still fails below this length raises ThermalSolverError
 TINY_STEP = 1e-12  # s; remainders shorter than this are advanced with the rates (theta h would underflow)
 LANDING_RTOL = 1e-9  # a remainder this much (relative) above max_time_step is still one sub-step: round-off of t
+K_CACHE_SIZE = 8  # assembled K_x + K_c kept per model (a fixed length reuses them every communication step)
 
 # Scene keys (orchestrator/scene.py) named in error messages; fields without a scene key yet use this name.
 SCENE_KEYS = {
@@ -403,7 +404,7 @@ def solar_vector(solar_flux, incidence):
 # Tridiagonal helpers: a matrix is (lower (n,), diagonal (n+1,), upper (n,)).
 
 def _tri_mv(lo, d, up, x):
-    """Tridiagonal matrix times vector (or (n+1, m) block)."""
+    """Tridiagonal matrix times vector, (n+1, m) block, or (m, n+1) rows with `_tri_mv_rows`."""
     if x.ndim == 1:
         y = d * x
         y[1:] += lo * x[:-1]
@@ -413,6 +414,14 @@ def _tri_mv(lo, d, up, x):
         y[1:] += lo[:, None] * x[:-1]
         y[:-1] += up[:, None] * x[1:]
     return y
+
+
+def _tri_mv_rows(lo, d, up, X):
+    """Tridiagonal matrix times each row of an (m, n+1) block (same arithmetic as `_tri_mv`)."""
+    Y = d * X
+    Y[:, 1:] += lo * X[:, :-1]
+    Y[:, :-1] += up * X[:, 1:]
+    return Y
 
 
 def _tri_solve(lo, d, up, b):
@@ -458,18 +467,33 @@ class TubeHeat:
         self._Kc_unit = (-m * rho_c / 6.0, d_c * rho_c / 6.0, p * rho_c / 6.0)  # times l_dot/l
         self._rad = STEFAN_BOLTZMANN * cfg.emissivity / h * w  # K_r(T0) T0 = rad * T0^4
         self._rad4 = 4.0 * self._rad  # 4 K_r: radiation tangent (Eq. 37) and T1 sink (Eq. 41)
+        self._rad6 = 6.0 * self._rad  # second derivative of the radiation / T^2: Newton's convergence test
         self._load = cfg.absorptivity / (math.pi * h) * w  # R_T = load * S
         self._S0 = solar_vector(cfg.solar_flux, cfg.incidence)
         self._no_root = np.ones(n + 1)
         self._no_root[0] = 0.0
+        # C_T with the Dirichlet row 1 (rate 0 at the root): the system of the consistent rates and rate jumps.
+        cl, cd, cu = (a.copy() for a in self._C)
+        cl[0] = cu[0] = 0.0
+        cd[0] = 1.0
+        self._C_root = (cl, cd, cu)
+        self._zeros = np.zeros(n + 1)  # shared, never written
+        self._K_cache: dict[tuple[float, float], tuple] = {}
 
     # ---------------------------------------------------------------- assembled operators
     def _K_lin(self, l, l_dot):
-        """K_x + K_c assembled (tridiagonal) for element length l and rate l_dot."""
-        a, b = 1.0 / l**2, l_dot / l
-        xl, xd, xu = self._Kx_unit
-        cl, cd, cu = self._Kc_unit
-        return a * xl + b * cl, a * xd + b * cd, a * xu + b * cu
+        """K_x + K_c assembled (tridiagonal) for element length l and rate l_dot; cached, do not modify."""
+        key = (l, l_dot)
+        K = self._K_cache.get(key)
+        if K is None:
+            a, b = 1.0 / l**2, l_dot / l
+            xl, xd, xu = self._Kx_unit
+            cl, cd, cu = self._Kc_unit
+            K = (a * xl + b * cl, a * xd + b * cd, a * xu + b * cu)
+            if len(self._K_cache) >= K_CACHE_SIZE:   # lengths change every step while deploying
+                self._K_cache.clear()
+            self._K_cache[key] = K
+        return K
 
     def global_matrices(self, length, length_rate, T0):
         """Dense assembled matrices of Eqs. (37)-(43), built from the element functions (no BCs).
@@ -533,7 +557,7 @@ class TubeHeat:
             k, i = np.argwhere(~np.isfinite(rz))[0]
             raise ValueError(f"rz[{k},{i}] is {rz[k, i]}")
         norm = np.sqrt(np.einsum("ij,ij->i", rz, rz))
-        if (norm == 0).any():
+        if norm.min() == 0.0:
             raise ValueError(f"rz[{int(np.argmax(norm == 0))}] has zero length")
         return rz, norm
 
@@ -542,8 +566,10 @@ class TubeHeat:
         rz, norm = self._check_rz(rz)
         S = -(rz @ self._S0) / norm
         clamped = S < 0.0
-        S[clamped] = 0.0
-        return S, int(np.count_nonzero(clamped))
+        count = int(np.count_nonzero(clamped))
+        if count:
+            S[clamped] = 0.0
+        return S, count
 
     def solar_load(self, rz, t):
         """Projected solar flux per node, Eq. (33), clamped at >= 0.
@@ -600,52 +626,50 @@ class TubeHeat:
         r12 = np.column_stack((0.5 * math.pi * R, np.zeros_like(R))) - _tri_mv(*K1, np.column_stack((T1, T2)))
         rhs = np.column_stack((r0, r12))
         rhs[0] = 0.0
-        cl, cd, cu = self._C
-        cl, cd, cu = cl.copy(), cd.copy(), cu.copy()
-        cl[0] = cu[0] = 0.0
-        cd[0] = 1.0
-        x = _tri_solve(cl, cd, cu, rhs)
+        x = _tri_solve(*self._C_root, rhs)
         return x[:, 0], x[:, 1], x[:, 2]
 
-    def _rate_jump(self, T0, T12, old, new):
+    def _rate_jump(self, X, old, new):
         """Jump of the consistent rates when the inputs jump at a communication point.
 
-        old, new: (l, l_dot, R_T).  Returns dT0, dT12 = C_T^-1 [dR - dK T] for Eqs. (37), (41), (42) with
-        dK = (K_x + K_c)(new) - (K_x + K_c)(old) (K_r, K_phi do not depend on the inputs); root rows 0.
+        X: (3, n+1) rows T0, T1, T2.  old, new: (l, l_dot, R_T).  Returns dX (3, n+1) = C_T^-1 [dR - dK T] for
+        Eqs. (37), (41), (42) with dK = (K_x + K_c)(new) - (K_x + K_c)(old) (K_r, K_phi do not depend on the
+        inputs); root column 0.
         """
         lo_o, d_o, up_o = self._K_lin(old[0], old[1])
         lo_n, d_n, up_n = self._K_lin(new[0], new[1])
         dR = new[2] - old[2]
-        dlo, dd, dup = lo_n - lo_o, d_n - d_o, up_n - up_o
-        rhs = np.column_stack((dR - _tri_mv(dlo, dd, dup, T0), 0.5 * math.pi * dR, np.zeros_like(dR)))
-        rhs[:, 1:] -= _tri_mv(dlo, dd, dup, T12)
-        rhs[0] = 0.0
-        cl, cd, cu = self._C
-        cl, cd, cu = cl.copy(), cd.copy(), cu.copy()
-        cl[0] = cu[0] = 0.0
-        cd[0] = 1.0
-        x = _tri_solve(cl, cd, cu, rhs)
-        return x[:, 0], x[:, 1:]
+        rhs = np.zeros(X.shape)
+        rhs[0] = dR
+        rhs[1] = 0.5 * math.pi * dR
+        rhs -= _tri_mv_rows(lo_n - lo_o, d_n - d_o, up_n - up_o, X)
+        rhs[:, 0] = 0.0
+        return _tri_solve(*self._C_root, rhs.T).T
 
-    def _substep(self, T0, T0d, T12, T12d, h, l_theta, l_dot, R):
-        """One Wilson-theta sub-step of length h; (T0, T0d, T12, T12d) at t+h, or None if it failed.
+    def _substep(self, X, Xd, h, l_theta, l_dot, R):
+        """One Wilson-theta sub-step of length h; (X, Xd) at t+h, or None if it failed.
 
-        R is the assembled load R_T [W/m3] held over the sub-step; K_x, K_c are taken at l(t_theta).
+        X, Xd: (3, n+1) rows T0, T1, T2 and their rates.  R is the assembled load R_T [W/m3] held over the
+        sub-step; K_x, K_c are taken at l(t_theta).
         """
         th = self.config.theta
         a = 2.0 / (th * h)
         lo, d, up = self._K_lin(l_theta, l_dot)
         Cl, Cd, Cu = self._C
         rad, rad4 = self._rad, self._rad4
+        T0, T0d = X[0], Xd[0]
+        CXd = _tri_mv_rows(Cl, Cd, Cu, Xd)  # C dT_n for all three fields
         # Linear part of the tangent with the Dirichlet row 1 (its increment is 0, so zeroing row 2's
         # coefficient of it changes nothing and decouples row 1 for the pivoting solver).
-        Jl = a * Cl + lo
-        Jd_lin = a * Cd + d
-        Ju = a * Cu + up
+        aCd = a * Cd
+        aCl = aCu = a * Cl  # C_T is symmetric: its lower and upper diagonals are the same array of values
+        Jl = aCl + lo
+        Jd_lin = aCd + d
+        Ju = aCu + up
         Jl[0] = Ju[0] = 0.0
         # G(D) = C (a D - dT_n) + (K_x + K_c)(T_n + D) + K_r(T) T - R_T, D = T0_theta - T0_n:
         # G = J_lin D + base + rad T^4 with base = (K_x + K_c) T_n - C dT_n - R_T.
-        base = _tri_mv(lo, d, up, T0) - _tri_mv(Cl, Cd, Cu, T0d) - R
+        base = _tri_mv(lo, d, up, T0) - CXd[0] - R
         D = (th * h) * T0d  # explicit predictor; Newton then needs one solve at small h
         D[0] = 0.0
         T = T0 + D
@@ -674,37 +698,36 @@ class TubeHeat:
             # Converged if this increment, or the residual it leaves (the quadratic Taylor term
             # 6 rad T^2 delta^2 of the radiation, divided by the diagonal), is below the tolerance.
             if s == 1.0 and (dmax <= NEWTON_ATOL
-                             or (6.0 * rad * (T * T) * (delta * delta) / Jd).max() <= 0.1 * NEWTON_ATOL):
+                             or (self._rad6 * (T * T) * (delta * delta) / Jd).max() <= 0.1 * NEWTON_ATOL):
                 T = T0 + D
                 break
             T = T0 + D
         else:
             return None
         # T1, T2 at t_theta: linear, with 4 K_r at the new T0 (= the radiation part of the T0 tangent).
-        T3 = T * T * T
         K1l = lo + self._Kphi[0]
-        K1d = d + self._Kphi[1] + rad4 * T3
+        K1d = d + self._Kphi[1] + rad4 * (T * T * T)
         K1u = up + self._Kphi[2]
-        rhs = _tri_mv(Cl, Cd, Cu, T12d) - _tri_mv(K1l, K1d, K1u, T12)
-        rhs[:, 0] += 0.5 * math.pi * R
-        rhs[0] = 0.0
-        Ad = a * Cd + K1d
+        rhs = CXd[1:] - _tri_mv_rows(K1l, K1d, K1u, X[1:])
+        rhs[0] += 0.5 * math.pi * R
+        rhs[:, 0] = 0.0
+        Ad = aCd + K1d
         Ad[0] = 1.0
-        Al = a * Cl + K1l
-        Au = a * Cu + K1u
+        Al = aCl + K1l
+        Au = aCu + K1u
         Al[0] = Au[0] = 0.0
-        D12 = _tri_solve(Al, Ad, Au, rhs)
+        D12 = _tri_solve(Al, Ad, Au, rhs.T)
         if D12 is None:
             return None
-        # Back-interpolation from t_theta to t_n + h.
-        dd0 = a * D - 2.0 * T0d  # dT_theta - dT_n
-        dd12 = a * D12 - 2.0 * T12d
-        c = h / (2.0 * th)
-        T0_new = T0 + h * T0d + c * dd0
-        T12_new = T12 + h * T12d + c * dd12
-        if not T0_new.min() > 0.0 or not math.isfinite(T12_new.sum()):
+        # Back-interpolation from t_theta to t_n + h, all three fields at once.
+        DX = np.empty_like(X)
+        DX[0] = D
+        DX[1:] = D12.T
+        dd = a * DX - 2.0 * Xd  # dT_theta - dT_n
+        X_new = X + h * Xd + (h / (2.0 * th)) * dd
+        if not X_new[0].min() > 0.0 or not math.isfinite(X_new[1:].sum()):
             return None
-        return T0_new, T0d + dd0 / th, T12_new, T12d + dd12 / th
+        return X_new, Xd + dd / th
 
     def advance(self, state: ThermalState, t_end: float, inputs: ThermalInputs) -> ThermalState:
         """Integrate from state.t to t_end with the inputs held (L linear in t with the given rate).
@@ -740,11 +763,11 @@ class TubeHeat:
             raise ValueError(f"boom_length + boom_length_rate * (t_end - t) must be > 0 m, got "
                              f"{L0 + Ld * (t_end - t0)!r} (boom_length={L0}, boom_length_rate={Ld})")
         n, th, tol, t_on = self.n, cfg.theta, cfg.temperature_tolerance, cfg.sun_on_time
-        zeros = np.zeros_like(S_in)
+        zeros = self._zeros
         R_in = self._load * S_in
-        T0, T0d = state.T0.copy(), state.T0_dot.copy()
-        T12 = np.column_stack((state.T1, state.T2))
-        T12d = np.column_stack((state.T1_dot, state.T2_dot))
+        # Rows T0, T1, T2 (and their rates): the three fields share every operator but the T0 Newton solve.
+        X = np.array((state.T0, state.T1, state.T2), dtype=float)
+        Xd = np.array((state.T0_dot, state.T1_dot, state.T2_dot), dtype=float)
         load_on = state.load_on
         h_next = min(float(state.next_step), cfg.max_time_step)
         t = t0
@@ -756,28 +779,23 @@ class TubeHeat:
             # (first-order accuracy under continuously varying inputs; energy balance off by ~dt).
             R_old = self._load * state.S
             R_new = R_in if load_on else zeros
-            if (Ld != state.boom_length_rate or L0 != state.boom_length or not np.array_equal(R_new, R_old)):
-                dT0d, dT12d = self._rate_jump(T0, T12, (state.boom_length / n, state.boom_length_rate / n, R_old),
-                                              (L0 / n, l_dot, R_new))
-                T0d = T0d + dT0d
-                T12d = T12d + dT12d
+            if Ld != state.boom_length_rate or L0 != state.boom_length or (R_new != R_old).any():
+                Xd = Xd + self._rate_jump(X, (state.boom_length / n, state.boom_length_rate / n, R_old),
+                                          (L0 / n, l_dot, R_new))
         while t < t_end:
             sun = t >= t_on
             S = S_in if sun else zeros
             R = R_in if sun else zeros
             if load_on is None or sun != load_on:
-                T0d, T1d, T2d = self._consistent_rates(T0, T12[:, 0], T12[:, 1], (L0 + Ld * (t - t0)) / n,
-                                                       l_dot, S)
-                T12d = np.column_stack((T1d, T2d))
-                rate = max(np.max(np.abs(T0d)), np.max(np.abs(T12d)))
+                Xd = np.array(self._consistent_rates(X[0], X[1], X[2], (L0 + Ld * (t - t0)) / n, l_dot, S))
+                rate = np.abs(Xd).max()
                 if rate > 0.0:
                     h_next = min(h_next, STEP_SAFETY * tol / rate)
                 load_on = sun
             t_stop = t_on if t < t_on < t_end else t_end
             remaining = t_stop - t
             if remaining < TINY_STEP:
-                T0 = T0 + remaining * T0d
-                T12 = T12 + remaining * T12d
+                X = X + remaining * Xd
                 t = t_stop
                 continue
             while True:
@@ -789,16 +807,14 @@ class TubeHeat:
                 else:
                     h, landing = hmax, False
                 l_theta = (L0 + Ld * (t + th * h - t0)) / n
-                result = self._substep(T0, T0d, T12, T12d, h, l_theta, l_dot, R) if l_theta > 0 else None
+                result = self._substep(X, Xd, h, l_theta, l_dot, R) if l_theta > 0 else None
                 if result is None:
                     err = math.inf
                     h_next = NEWTON_FAIL_SHRINK * h
                 else:
-                    T0n, T0dn, T12n, T12dn = result
-                    step0 = T0n - T0
-                    step12 = T12n - T12
-                    err = max(np.abs(step0).max(), np.abs(step12).max(),
-                              np.abs(step0 - h * T0d).max(), np.abs(step12 - h * T12d).max()) / tol
+                    X_new, Xd_new = result
+                    step = X_new - X
+                    err = max(np.abs(step).max(), np.abs(step - h * Xd).max()) / tol
                     if err <= 1.0:
                         h_next = h * min(STEP_GROW_MAX, STEP_SAFETY / err) if err > 0 else h * STEP_GROW_MAX
                         if h < hmax:  # shortened to land: it says nothing against the step it replaced
@@ -810,18 +826,30 @@ class TubeHeat:
                     raise ThermalSolverError(
                         f"thermal sub-step fell below {MIN_TIME_STEP} s at t = {t} s "
                         f"({'Newton did not converge' if result is None else f'change {err * tol:.3g} K'}); "
-                        f"boom_length={L0}, boom_length_rate={Ld}, max T0 = {T0.max():.6g} K")
-            T0, T0d, T12, T12d = T0n, T0dn, T12n, T12dn
+                        f"boom_length={L0}, boom_length_rate={Ld}, max T0 = {X[0].max():.6g} K")
+            X, Xd = X_new, Xd_new
             t = t_stop if landing else t + h
             substeps += 1
         S_end = S_in if t_end >= t_on else zeros
-        return ThermalState(t=float(t_end), T0=T0, T0_dot=T0d, T1=T12[:, 0].copy(), T1_dot=T12d[:, 0].copy(),
-                            T2=T12[:, 1].copy(), T2_dot=T12d[:, 1].copy(),
+        return ThermalState(t=float(t_end), T0=X[0].copy(), T0_dot=Xd[0].copy(), T1=X[1].copy(),
+                            T1_dot=Xd[1].copy(), T2=X[2].copy(), T2_dot=Xd[2].copy(),
                             boom_length=L0 + Ld * (t_end - t0), boom_length_rate=Ld, S=S_end.copy(),
                             shadowed_nodes=clamped if t_end >= t_on else 0, substeps=substeps,
                             rejected_substeps=rejected, next_step=h_next, load_on=load_on)
 
     # ---------------------------------------------------------------- outputs
+    def field_outputs(self, state: ThermalState) -> dict:
+        """The fields part of `outputs` (what the FMUs publish), without copies and without the powers.
+
+        Returns
+        -------
+        dict
+            "T0", "T1", "T2": nodal (n+1,) [K], the state's own arrays (read only); "shadowed_nodes",
+            "substeps" as in `outputs`.
+        """
+        return {"T0": state.T0, "T1": state.T1, "T2": state.T2,
+                "shadowed_nodes": int(state.shadowed_nodes), "substeps": int(state.substeps)}
+
     def outputs(self, state: ThermalState) -> dict:
         """Outputs at state.t.
 
@@ -837,8 +865,7 @@ class TubeHeat:
         Al = self._area * state.boom_length / self.n
         r = self.average_residual(T0, state.T0_dot, state.boom_length, state.boom_length_rate, state.S)
         return {
-            "T0": T0.copy(), "T1": state.T1.copy(), "T2": state.T2.copy(),
-            "shadowed_nodes": int(state.shadowed_nodes), "substeps": int(state.substeps),
+            **{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.field_outputs(state).items()},
             "absorbed_power": float(Al * np.dot(self._load, state.S)),
             "radiated_power": float(Al * np.dot(self._rad, T0**4)),
             "root_heat_flow": float(Al * r[0]),
