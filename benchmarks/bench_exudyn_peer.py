@@ -326,7 +326,8 @@ def boomsim_run_once(n_el, dt, t_end):
     t_setup = time.perf_counter()
     config = StructuralConfig(elements=n_el, initial_length=LENGTH, deployment=False, hub="clamped",
                               hub_radius=BOOMSIM_HUB_RADIUS, tip_mass=TIP_MASS, initial_tip_deflection=TIP_DEFLECTION,
-                              thermal_loads=False, spin_rate=0.0, time_step=dt, spectral_radius=SPECTRAL_RADIUS,
+                              thermal_loads=False, spin_rate=0.0, time_step=dt, step_tolerance=0.0,
+                              spectral_radius=SPECTRAL_RADIUS,
                               radius=RADIUS, thickness=THICKNESS, youngs_modulus=YOUNGS_MODULUS,
                               poisson_ratio=POISSON_RATIO, density=DENSITY)
     model = BoomStructure(config)

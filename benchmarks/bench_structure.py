@@ -35,37 +35,53 @@ def _inputs(n):
 
 
 def _timed_run(cfg, t_end, output_step):
-    """Advance to t_end in output_step chunks; (wall [s], steps, Newton iterations, rejected steps, state)."""
+    """Advance to t_end in output_step chunks.
+
+    Returns (wall [s], cpu [s], steps, Newton iterations, rejected steps, LU factorisations, model, state);
+    cpu is this process's CPU time, less sensitive than the wall time to other load on a shared machine.
+    """
     model = BoomStructure(cfg)
     state = model.initial_state()
     inputs = _inputs(cfg.elements)
     steps = iterations = rejected = 0
-    start = time.perf_counter()
+    fac0 = model.integrator._counters["factorizations"]
+    start, cpu0 = time.perf_counter(), time.process_time()
     for t in np.arange(output_step, t_end + 1e-9, output_step):
         state = model.advance(state, t, inputs)
         model.outputs(state)
         steps += state.steps
         iterations += state.newton_iterations
         rejected += state.rejected_steps
-    return time.perf_counter() - start, steps, iterations, rejected, model, state
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu0
+    factorizations = model.integrator._counters["factorizations"] - fac0
+    return wall, cpu, steps, iterations, rejected, factorizations, model, state
 
 
-def timing():
-    """Wall time per step and per Newton iteration: fixed cantilever (n = 10, 20, 40) and the section-4 run."""
-    print("Wall time per step (outputs every 0.1 s included)")
-    print(f"{'case':46s} {'steps':>6s} {'iter':>7s} {'rej':>4s} {'wall [s]':>9s} {'ms/step':>8s} {'ms/iter':>8s}")
+def timing(output_step=0.1):
+    """Wall time per step and per Newton iteration: fixed cantilever (n = 5 ... 80) and the section-4 run."""
+    print(f"Wall time per step (outputs every {output_step} s included)")
+    print(f"{'case':46s} {'steps':>6s} {'iter':>7s} {'rej':>4s} {'LU/step':>8s} {'wall [s]':>9s} {'ms/step':>8s} "
+          f"{'ms/iter':>8s} {'cpu ms/step':>12s}")
     cases = []
-    for n in (10, 20, 40):
+    for n in (5, 10, 20, 40, 80):
         cfg = StructuralConfig(elements=n, initial_length=7.5, deployment=False, hub="clamped",
-                               thermal_loads=False, time_step=0.01)
+                               thermal_loads=False, time_step=0.01, step_tolerance=0.0)
         cases.append((f"fixed 7.5 m tube cantilever, clamped, n={n}, 2 s", cfg, 2.0))
+    for n in (5, 20, 40, 80):
+        cfg = StructuralConfig(elements=n, hub="free", spin_rate=SPIN_3RPM, thermal_loads=False, time_step=0.01,
+                               step_tolerance=0.0)
+        cases.append((f"section 4, free hub, 3 rpm, n={n}, 10 s, dt=0.01", cfg, 10.0))
     for dt in (0.01, 0.005):
-        cfg = StructuralConfig(hub="free", spin_rate=SPIN_3RPM, thermal_loads=False, time_step=dt)
+        cfg = StructuralConfig(hub="free", spin_rate=SPIN_3RPM, thermal_loads=False, time_step=dt,
+                               step_tolerance=0.0)
         cases.append((f"section 4, free hub, 3 rpm, n=10, 100 s, dt={dt}", cfg, 100.0))
+    # the default: adaptive steps (local error 1e-6 m, h <= 0.01 s), which resolve the 0.1 m stub's ringing
+    cfg = StructuralConfig(hub="free", spin_rate=SPIN_3RPM, thermal_loads=False, time_step=0.01)
+    cases.append(("section 4, n=10, 100 s, adaptive 1e-6 m", cfg, 100.0))
     for label, cfg, t_end in cases:
-        wall, steps, iters, rej, model, state = _timed_run(cfg, t_end, 0.1)
-        print(f"{label:46s} {steps:6d} {iters:7d} {rej:4d} {wall:9.2f} {1e3 * wall / steps:8.3f} "
-              f"{1e3 * wall / max(iters, 1):8.3f}")
+        wall, cpu, steps, iters, rej, facs, model, state = _timed_run(cfg, t_end, output_step)
+        print(f"{label:46s} {steps:6d} {iters:7d} {rej:4d} {facs / steps:8.3f} {wall:9.2f} {1e3 * wall / steps:8.3f} "
+              f"{1e3 * wall / max(iters, 1):8.3f} {1e3 * cpu / steps:12.3f}", flush=True)
         if cfg.deployment:
             out = model.outputs(state)
             print(f"{'':46s} L = {out['boom_length']:.3f} m, tip y = {out['tip_deflection_y']:+.4f} m, "
@@ -124,7 +140,7 @@ def momentum(t_end=100.0, perturbed_horizon=10.0):
     for dt, perturbed in ((0.02, False), (0.01, False), (0.005, False), (0.02, True), (0.01, True)):
         horizon = perturbed_horizon if perturbed else t_end
         cfg = StructuralConfig(initial_length=7.5, deployment=False, hub="free", spin_rate=SPIN_3RPM,
-                               thermal_loads=False, time_step=dt)
+                               thermal_loads=False, time_step=dt, step_tolerance=0.0)
         model = BoomStructure(cfg)
         state = model.initial_state()
         if perturbed:          # Arnold-Bruls perturbed start offered by GeneralizedAlpha.initialize

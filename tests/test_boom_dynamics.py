@@ -45,7 +45,7 @@ def _order_history(hub, time_step):
     """Tip deflection z, tip velocity and hub attitude on the output grid, 1 m tube with a 1.5 kg tip mass."""
     cfg = StructuralConfig(elements=4, initial_length=1.0, tip_mass=1.5, initial_tip_deflection=0.01,
                            deployment=False, hub=hub, spin_rate=SPIN_3RPM if hub == "free" else 0.0,
-                           thermal_loads=False, time_step=time_step)
+                           thermal_loads=False, time_step=time_step, step_tolerance=0.0)   # fixed steps: order in h
     model = BoomStructure(cfg)
     state = model.initial_state()
     inputs = neutral_inputs(cfg.elements)
@@ -90,7 +90,7 @@ STARTUP = 5.0               # [s] after which the O(h) start-up transient of gen
 def _spinning_config(time_step):
     """Section-4 spacecraft with the boom held at 7.5 m, free hub, 3 rpm, no heat."""
     return StructuralConfig(initial_length=7.5, deployment=False, hub="free", spin_rate=SPIN_3RPM,
-                            thermal_loads=False, time_step=time_step)
+                            thermal_loads=False, time_step=time_step, step_tolerance=0.0)    # fixed steps
 
 
 def _spinning_run(time_step, t_end, residual_every=0.1, momentum_every=1.0):
@@ -400,3 +400,55 @@ def test_hub_spin_rate_output():
     assert driven.outputs(s)["hub_spin_rate"] == pytest.approx(2.0, rel=1e-12)
     clamped = BoomStructure(StructuralConfig(hub="clamped", **base))
     assert clamped.outputs(clamped.initial_state())["hub_spin_rate"] == 0.0
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 6. the vibration of the deploying boom: adaptive steps against the adiabatic invariant
+E_MOD, R_TUBE, H_WALL, RHO = 152.18e9, 9.53e-3, 2.03e-4, 8026.0      # Table 1
+RHO_A = RHO * 2.0 * np.pi * R_TUBE * H_WALL                          # kg/m (thin wall)
+M_TIP, L0, A0 = 1.5, 0.1, 1e-3                                       # section 4: tip mass, 0.1 m, 1 mm
+
+
+def adiabatic_tip_amplitude(L):
+    """Tip amplitude [m] of the first bending mode when the boom has grown from L0 (amplitude A0) to L slowly.
+
+    For a slowly varying oscillator the action E/omega is invariant (L_dot / (L omega) <= 0.015 here).  With
+    the Rayleigh tip-load mode k = 3 EI / L^3 and m_eff = m_tip + (33/140) rho A L: E/omega = a^2 sqrt(k m_eff)/2,
+    so a(L) = A0 (L / L0)^(3/4) (m_eff(L0) / m_eff(L))^(1/4).  The paper (section 4): "the vibrations are
+    generated due to the small deflection at the initial moment, the amplitude and the frequency are increased
+    and decreased respectively with the increasing of the boom's length".
+    """
+    m_eff = lambda x: M_TIP + 33.0 / 140.0 * RHO_A * x         # noqa: E731
+    return A0 * (L / L0) ** 0.75 * (m_eff(L0) / m_eff(L)) ** 0.25
+
+
+def _deploying_vibration(step_tolerance, t_end=8.0, every=0.01):
+    """Section-4 deployment (clamped hub, no heat, 10 elements from 0.1 m, 1 mm initial tip z), h <= 0.01 s."""
+    cfg = StructuralConfig(hub="clamped", thermal_loads=False, time_step=0.01, step_tolerance=step_tolerance)
+    model = BoomStructure(cfg)
+    state = model.initial_state()
+    inputs = neutral_inputs(cfg.elements)
+    rows = []
+    for t in np.arange(every, t_end + 1e-9, every):
+        state = model.advance(state, t, inputs)
+        out = model.outputs(state)
+        rows.append((t, out["boom_length"], out["tip_deflection_z"]))
+    return np.array(rows)
+
+
+def test_deploying_boom_vibration_grows_as_the_adiabatic_invariant_says():
+    """The 1 mm initial deflection of the 0.1 m stub rings at omega = 410 rad/s; as the boom deploys the mode
+    slows and its amplitude grows (adiabatic_tip_amplitude: 1 mm -> 6.2 mm at t = 5 s, L = 0.9 m, and 8.0 mm
+    at t = 8 s, L = 1.5 m).  Expected: with adaptive steps (solver.step_tolerance = 1e-6 m) the peak |tip z|
+    in the windows 4-5 s and 7-8 s is that amplitude within 4 % (measured within 1 %; the output every 10 ms
+    samples the 0.25-0.5 s period finely enough, <= 0.8 % loss; the estimate neglects O(L_dot/(L omega))
+    ~ 1 %).  The same run with fixed 0.01 s steps (one per output) (omega h = 4 at the start: the stub mode is not resolved and
+    rho_inf = 0.8 damps it) keeps only ~40 % of the amplitude (measured 0.39): asserted below 60 %, to show the
+    check discriminates and why the scenes default to adaptive steps.  ~8 s + 4 s wall."""
+    for tol, low, high in ((1e-6, 0.96, 1.04), (0.0, 0.0, 0.6)):
+        r = _deploying_vibration(tol)
+        for t0, t1 in ((4.0, 5.0), (7.0, 8.0)):
+            sel = (r[:, 0] > t0) & (r[:, 0] <= t1)
+            i = np.argmax(np.abs(r[sel, 2]))
+            ratio = abs(r[sel, 2][i]) / adiabatic_tip_amplitude(r[sel, 1][i])
+            assert low <= ratio <= high, (tol, t0, ratio)

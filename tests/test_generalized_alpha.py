@@ -455,3 +455,108 @@ def test_predictor_survives_stiff_initial_imbalance():
     bad = GeneralizedAlpha(0.8, predictor="extrapolate")
     with pytest.raises(NewtonFailure):
         bad.advance(p, bad.initialize(p, 0.0, [1.0, 1e-3], [0.0, 0.0]), 1.0, 1e-2)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# adaptive step-size control (GeneralizedAlpha.local_error, advance(tolerance=...))
+def _smooth_oscillator_state(ga, w, h, steps):
+    """The oscillator x'' + w^2 x = 0 after ``steps`` fixed steps of h from x = 1, v = 0 (start transient gone)."""
+    st = ga.initialize(Oscillator(w), 0.0, [1.0], [0.0])
+    for _ in range(steps):
+        st, _ = ga.step(Oscillator(w), st, h)
+    return st
+
+
+@pytest.mark.parametrize("rho", [0.5, 0.8])
+def test_local_error_estimate_matches_the_true_local_error(rho):
+    """One step of the oscillator (w = 2 pi, h = 1/200) from a state on the smooth discrete solution (237 steps
+    in: the ~n (-rho)^n start transient is below 1e-9, and t = 1.185 s is away from the turning points where
+    dddq = -w^2 v vanishes and only O(h^4) is left); the true local error is q_{n+1} minus the exact flow
+    of (q_n, v_n) over h (closed form cos/sin).  Expected (module docstring of local_error, Taylor expansion):
+    e = c_e h^2 (acc_{n+1} - acc_n) approximates it to O(h^4) against O(h^3), so the ratio is 1 + O(w h)
+    (measured 0.98-1.02); tolerance: ratio in [0.9, 1.1]."""
+    w, h = 2.0 * np.pi, 1.0 / 200.0
+    ga = GeneralizedAlpha(rho)
+    st = _smooth_oscillator_state(ga, w, h, 237)
+    new, _ = ga.step(Oscillator(w), st, h)
+    exact = st.q[0] * np.cos(w * h) + st.v[0] / w * np.sin(w * h)
+    estimate = ga.error_coefficient * h * h * (new.acc[0] - st.acc[0])
+    assert estimate / (new.q[0] - exact) == pytest.approx(1.0, abs=0.1)
+    assert ga.local_error(st, new) == pytest.approx(abs(estimate), rel=1e-12)
+
+
+def test_adaptive_global_error_follows_the_tolerance():
+    """Oscillator w = 2 pi over 0-2 s (exact x = cos w t), adaptive with tolerance 1e-5 ... 1e-8 and h <= 0.1.
+    Expected: local error ~ h^3 is held at the tolerance, so h ~ tol^(1/3) and the global error of this
+    second-order method ~ h^2 ~ tol^(2/3): fitted slope of log(error) against log(tol) within 2/3 +- 0.12
+    (a slope near 1/3 would mean first order); the step count grows like tol^(-1/3) (slope -1/3 +- 0.08);
+    every accepted step meets the tolerance (stats.max_error <= 1)."""
+    w = 2.0 * np.pi
+    tols = np.array([1e-5, 1e-6, 1e-7, 1e-8])
+    errs, steps = [], []
+    for tol in tols:
+        ga = GeneralizedAlpha(0.8)
+        st = ga.initialize(Oscillator(w), 0.0, [1.0], [0.0])
+        st, stats = ga.advance(Oscillator(w), st, 2.0, 0.1, tolerance=tol)
+        assert stats.max_error <= 1.0
+        errs.append(np.hypot(st.q[0] - np.cos(2.0 * w), (st.v[0] + w * np.sin(2.0 * w)) / w))
+        steps.append(stats.steps)
+    assert slope(tols, errs) == pytest.approx(2.0 / 3.0, abs=0.12)
+    assert slope(tols, steps) == pytest.approx(-1.0 / 3.0, abs=0.08)
+
+
+def test_adaptive_steps_shrink_for_a_fast_mode_and_grow_back():
+    """x'' + w(t)^2 x = 0, x(0) = 1, x'(0) = 0, with w = w0 exp(-lam t) falling from w0 = 400 to 4 rad/s over
+    0-2 s (lam = ln(100)/2), like the first bending mode of the boom deploying from 0.1 m.  Exact solution
+    (s = (w0/lam) exp(-lam t) turns the equation into Bessel's of order 0): x = c1 J0(s) + c2 Y0(s),
+    x' = lam s (c1 J1(s) + c2 Y1(s)), c1, c2 from the initial values.
+    Expected: the local error of a step is e ~ c_e h^3 w^3 x_amp (local_error, dddq ~ w^3 x_amp), so with
+    tolerance 1e-6 the steps follow h = (tol / (c_e w^3 x_amp))^(1/3): 4.6e-5 s at the start (x_amp = 1) and
+    2.5e-3 s at the end (x_amp = 11.44 exact) -- each within a factor 2.5 (the safety margin 0.8 and the
+    growth/shrink limits; measured 1.0 and 2.0); the state at t = 2 s, sqrt(dx^2 + (dv/w)^2), is within 2 %
+    of the exact amplitude (measured 2.2 %, 0.50 %, 0.11 % at tolerances 1e-5, 1e-6, 1e-7: the tol^(2/3) of a
+    second-order method); fixed steps of 0.05 s (w h = 20 at the start) wreck the fast start (rho_inf = 0.8;
+    measured error 580 %): error above 50 %."""
+    from scipy.special import j0, j1, y0, y1
+    w0, lam = 400.0, np.log(100.0) / 2.0
+
+    class Chirp(Oscillator):
+        def forces(self, q, v, t, jacobian):
+            k = (w0 * np.exp(-lam * t)) ** 2
+            return (k * q, sp.csr_matrix([[k]]), None) if jacobian else (k * q, None, None)
+
+    s0 = w0 / lam
+    c1, c2 = np.linalg.solve([[j0(s0), y0(s0)], [j1(s0), y1(s0)]], [1.0, 0.0])
+    s2 = s0 * np.exp(-2.0 * lam)
+    x_end, v_end = c1 * j0(s2) + c2 * y0(s2), lam * s2 * (c1 * j1(s2) + c2 * y1(s2))
+    w_end = w0 * np.exp(-2.0 * lam)
+    amp_end = np.hypot(x_end, v_end / w_end)
+
+    def relative_error(st):
+        return np.hypot(st.q[0] - x_end, (st.v[0] - v_end) / w_end) / amp_end
+
+    ga = GeneralizedAlpha(0.8)
+    st, stats = ga.advance(Chirp(1.0), ga.initialize(Chirp(1.0), 0.0, [1.0], [0.0]), 2.0, 0.05, tolerance=1e-6)
+
+    def h_law(w, amp):
+        return (1e-6 / (ga.error_coefficient * w**3 * amp)) ** (1.0 / 3.0)
+    assert h_law(w0, 1.0) / 2.5 <= stats.min_step <= 2.5 * h_law(w0, 1.0)
+    assert h_law(w_end, amp_end) / 2.5 <= st.h_next <= 2.5 * h_law(w_end, amp_end)
+    assert relative_error(st) < 0.02
+    fixed = GeneralizedAlpha(0.8)
+    st_fixed, _ = fixed.advance(Chirp(1.0), fixed.initialize(Chirp(1.0), 0.0, [1.0], [0.0]), 2.0, 0.05)
+    assert relative_error(st_fixed) > 0.5
+
+
+def test_adaptive_state_survives_copy_and_pickle_and_bad_tolerance_raises():
+    """h_next (the controller's proposal) is part of AlphaState: copy() and pickle keep it (a rolled-back FMU
+    resumes with the same step); a tolerance <= 0 or nan raises ValueError naming it."""
+    ga = GeneralizedAlpha(0.8)
+    st = ga.initialize(Oscillator(2.0 * np.pi), 0.0, [1.0], [0.0])
+    st, _ = ga.advance(Oscillator(2.0 * np.pi), st, 0.3, 0.1, tolerance=1e-6)
+    assert 0.0 < st.h_next <= 0.1
+    assert st.copy().h_next == st.h_next
+    assert pickle.loads(pickle.dumps(st)).h_next == st.h_next
+    for bad in (0.0, -1e-6, float("nan")):
+        with pytest.raises(ValueError, match="tolerance"):
+            ga.advance(Oscillator(2.0 * np.pi), st, 0.5, 0.1, tolerance=bad)

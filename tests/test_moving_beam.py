@@ -79,7 +79,8 @@ def section3_config(elements, time_step, **overrides):
     """StructuralConfig of the section-3 beam (no heat, no tip mass, constant speed from t = 0)."""
     values = dict(elements=elements, initial_length=1.8, tip_mass=0.0, initial_tip_deflection=5e-3,
                   section="rectangle", width=WIDTH, height=HEIGHT, youngs_modulus=E_ALU, density=RHO_ALU,
-                  deployment=False, acceleration=0.0, hub="clamped", thermal_loads=False, time_step=time_step)
+                  deployment=False, acceleration=0.0, hub="clamped", thermal_loads=False, time_step=time_step,
+                  step_tolerance=0.0)       # fixed steps: the tests study the error in time_step
     values.update(overrides)
     if "speed" in overrides:
         values["deployment"] = True

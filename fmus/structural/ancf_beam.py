@@ -338,6 +338,7 @@ class AncfBeamElements:
         self.s = (self.n - np.arange(self.n)).astype(float)     # n - k + 1 of Eqs. (14)-(15)
         self._setup_inertia()
         self._setup_elastic()
+        self._A_cache = None        # (l, A_r at l) of the last call, see _row_matrices
 
     # ---------------------------------------------------------------------------- inertia (Eqs. 16-19)
     def _setup_inertia(self):
@@ -357,6 +358,11 @@ class AncfBeamElements:
         self._E2 = ab(d, d)                                      # int psi psi = s^2 E2 + s E1 + E0
         self._E1 = ab(d, psi0) + ab(psi0, d)
         self._E0 = ab(psi0, psi0)
+        # the polynomials in s evaluated once per element (n, 8, 8): int phi psi, int phi (psi' terms), int psi psi
+        s = self.s[:, None, None]
+        self._phipsi = s * self._A1 + self._A0
+        self._phi_ddot = s * s * self._B2 + s * self._B1 + self._B0
+        self._psipsi = s * s * self._E2 + s * self._E1 + self._E0
         sec = self.section
         S = np.zeros((8, 8))
         S[np.ix_(_CENTRE, _CENTRE)] = sec.A
@@ -393,12 +399,11 @@ class AncfBeamElements:
         """
         l = _check_length(l)
         F = l * self._section_factor(l)
-        s = self.s[:, None, None]
         a, b = l_dot / l, l_ddot / l
         M8 = np.broadcast_to(F * self._Mxi, (self.n, 8, 8)).copy()
-        phipsi = s * self._A1 + self._A0
+        phipsi = self._phipsi                      # s A1 + A0 per element (constant)
         C8 = 2.0 * a * F * phipsi
-        K8 = F * (a * a * (s * s * self._B2 + s * self._B1 + self._B0) + b * phipsi)
+        K8 = F * (a * a * self._phi_ddot + b * phipsi)
         return self._out(M8, scalar), self._out(C8, scalar), self._out(K8, scalar)
 
     def velocity_matrices(self, l, l_dot, *, scalar=False):
@@ -418,10 +423,9 @@ class AncfBeamElements:
         """
         l = _check_length(l)
         F = l * self._section_factor(l)
-        s = self.s[:, None, None]
         a = l_dot / l
-        G1 = a * F * (s * self._A1 + self._A0)
-        G2 = a * a * F * (s * s * self._E2 + s * self._E1 + self._E0)
+        G1 = a * F * self._phipsi
+        G2 = a * a * F * self._psipsi
         return self._out(G1, scalar), self._out(G2, scalar)
 
     # ---------------------------------------------------------------------------- elastic (Eqs. 20-28)
@@ -551,18 +555,30 @@ class AncfBeamElements:
         P0[:, _E, 3], P0[:, _E, 7] = 1.0 - xi, xi
         return P0, P1
 
+    def _row_matrices(self, l):
+        """A_r = A0 + A1/l + A2/l^2 (rows, 64) at element length l.
+
+        The last result is kept: the residuals and the tangent of one time step all share one l, and on a
+        fixed-length boom every call does.
+        """
+        cache = self._A_cache
+        if cache is not None and cache[0] == l:
+            return cache[1]
+        A = self._A[0] + self._A[1] / l + self._A[2] / l**2
+        self._A_cache = (l, A)
+        return A
+
     def _elastic_core(self, q_e, l):
-        """Row matrices A_r (rows, 8, 8) at this l, nodal vectors E (n, 8, 3) and sigma (n, rows)."""
+        """Row matrices A_r (rows, 64) at this l, nodal vectors E (n, 8, 3) and sigma (n, rows)."""
         l = _check_length(l)
-        E = np.asarray(q_e, dtype=float).reshape(-1, 8, 3)
+        E = np.array(q_e, dtype=float).reshape(-1, 8, 3)        # a copy: modified below
         if E.shape[0] != self.n:
             raise ValueError(f"q_e must have shape ({self.n}, 24), got {np.shape(q_e)}")
         # strains are translation invariant (A_r annihilates a translation), so measure the positions
         # from each element's left node: keeps the Gram matrix O(l^2) and free of cancellation
-        E = E.copy()
         E[:, 4] -= E[:, 0]
         E[:, 0] = 0.0
-        A = self._A[0] + self._A[1] / l + self._A[2] / l**2        # (rows, 64)
+        A = self._row_matrices(l)                                  # (rows, 64)
         G = (E @ E.transpose(0, 2, 1)).reshape(self.n, 64)        # Gram matrix of the nodal vectors
         sigma = 0.5 * G @ A.T - self._c                            # (n, rows)
         return l, E, A, sigma
@@ -610,7 +626,7 @@ class AncfBeamElements:
         l, _, _, sigma = self._elastic_core(q_e, l)
         return float(0.5 * l * np.sum(self._sgn * sigma**2))
 
-    def thermal_forces(self, q_e, l, T0, T1, T2, *, jacobian=True):
+    def thermal_forces(self, q_e, l, T0, T1, T2, *, jacobian=True, scalar=False):
         """Thermal generalised force Q_T of Eq. (28) and its tangent dQ_T/dq.
 
         Parameters
@@ -623,12 +639,14 @@ class AncfBeamElements:
             Eq. (36), interpolated linearly in xi.  (Rectangle: outer-fibre amplitudes, see sections.)
         jacobian : bool
             Also return dQ_T/dq.
+        scalar : bool
+            Return the tangent as its 8x8 scalar factor KT8 (tangent = KT8 (x) I3).
 
         Returns
         -------
         Q_T : ndarray (n, 24)
             l int int E alpha_T (T - T_ref) d eps_xx/dq [N]; enters the residual with a minus sign.
-        dQTdq : ndarray (n, 24, 24) or None
+        dQTdq : ndarray (n, 24, 24), (n, 8, 8) with ``scalar``, or None
             Exact tangent (Q_T is linear in the products h, so dQ_T/dq = KT8 (x) I3).
         """
         l = _check_length(l)
@@ -650,7 +668,7 @@ class AncfBeamElements:
         PTP = self._PTP[0] + self._PTP[1] / l + self._PTP[2] / l**2    # (MT, 3, 8, 8)
         KT8 = l * (tau.reshape(self.n, -1) @ PTP.reshape(-1, 64)).reshape(self.n, 8, 8)
         Q_T = (KT8 @ E).reshape(self.n, 24)
-        return Q_T, (expand_scalar(KT8) if jacobian else None)
+        return Q_T, (None if not jacobian else KT8 if scalar else expand_scalar(KT8))
 
     # ---------------------------------------------------------------------------- mass quadrature
     def material_points(self, q_e, qd_e, l, l_dot):

@@ -29,7 +29,7 @@ import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
 from fmus.structural import ancf_beam, beam_mesh, rigid_hub, sections
 from fmus.structural.deployment import DeploymentProfile
-from fmus.structural.generalized_alpha import AlphaState, GeneralizedAlpha, NewtonFailure
+from fmus.structural.generalized_alpha import AlphaState, GeneralizedAlpha, NewtonFailure, SaddleLayout
 
 HUB_MODES = ("clamped", "free", "spin-driven")
 ROOT_JOINTS = ("paper", "clamped-section")
@@ -77,6 +77,7 @@ class StructuralConfig:
     spectral_radius: float = 0.8
     newton_tolerance: float = 1e-10
     max_newton_iterations: int = 15
+    step_tolerance: float = 1e-6      # [m] local error per step (adaptive steps <= time_step); 0: fixed steps
 
     def __post_init__(self):
         def positive(key, value):
@@ -115,6 +116,7 @@ class StructuralConfig:
             raise ValueError(f"boom.poisson_ratio must be in (-1, 0.5), got {self.poisson_ratio!r}")
         if not (0.0 <= self.spectral_radius <= 1.0):
             raise ValueError(f"solver.spectral_radius must be in [0, 1], got {self.spectral_radius!r}")
+        non_negative("solver.step_tolerance", self.step_tolerance)
         if self.max_newton_iterations < 1:
             raise ValueError(f"solver.max_newton_iterations must be >= 1, got {self.max_newton_iterations!r}")
         if self.hub == "free" and not self.hub_radius > 0.0:
@@ -147,15 +149,53 @@ class StructuralState:
     steps: int = 0
 
 
+class _TimeData(dict):
+    """Time-dependent data of one instant: ``l`` and the scalar 8x8 inertia factors ``M8``, ``C8``, ``K8``
+    (matrix = factor (x) I3; C8, K8 None for a fixed length).
+
+    The sparse system matrices "M", "C", "K" and the expanded element matrices "M_e", "C_e", "K_e" are built
+    on first access only: the Newton fast path (mass_product, forces, saddle_values) works on the 8x8 factors
+    and needs none of them, and building them cost more than a Newton iteration while deploying.
+    """
+
+    def __init__(self, model, l, M8, C8, K8):
+        super().__init__(l=l, M8=M8, C8=C8, K8=K8)
+        self._model = model
+
+    def __missing__(self, key):
+        m = self._model
+        if key in ("M_e", "C_e", "K_e") and self[key[0] + "8"] is not None:
+            value = ancf_beam.expand_scalar(self[key[0] + "8"])
+        elif key == "M":
+            value = (m.assemble(self["M_e"]) + m.M_fixed).tocsc()
+        elif key in ("C", "K") and self[key + "8"] is not None:
+            value = m.assemble(self[key + "_e"])
+        else:
+            raise KeyError(key)
+        self[key] = value
+        return value
+
+
 class _BoomProblem:
-    """The DAE of Eq. (31) in the protocol of generalized_alpha: mass, forces, constraints."""
+    """The DAE of Eq. (31) in the protocol of generalized_alpha: mass, forces, constraints.
+
+    Besides the protocol it offers the integrator's fast path (no scipy.sparse object per Newton iteration):
+    ``mass_product`` (M a), ``constraint_residual`` (Phi, Phi_q^T lam), and ``saddle_values`` with
+    ``saddle_layout`` (the iteration matrix as values on a fixed, banded-orderable pattern).
+    """
 
     def __init__(self, model: "BoomStructure"):
         self.m = model
         self.n_coords = model.n_coords
         self.n_constraints = model.n_constraints
+        self.saddle_layout = model.saddle_layout
+        # unknowns that are the components of one global 3-vector: every coordinate (Eq. 2, Eq. 4) and the
+        # joint's position rows r_1 - (r_i + r_j)/2 - R u; the other constraints are scalar products
+        N, r = model.n_coords, (6 if model.hub_free else 0)
+        self.rotating_triples = np.concatenate([np.arange(N).reshape(-1, 3), N + r + np.arange(3)[None, :]])
         self.inputs: StructuralInputs | None = None
         self._t_cache = None
+        self._spin_cache = None
 
     # ---- time-dependent data (length and the inertia matrices), cached per time
     def _at(self, t):
@@ -165,25 +205,44 @@ class _BoomProblem:
         L, L_d, L_dd = m.length(t)
         n = m.config.elements
         l, l_d, l_dd = L / n, L_d / n, L_dd / n
-        data = {"l": l}
-        M_e, C_e, K_e = m.elements.inertia_matrices(l, l_d, l_dd)
-        data["M_e"] = M_e
-        if m.moving:
-            data["C_e"], data["K_e"] = C_e, K_e
-            data["C"] = m.assemble(C_e)
-            data["K"] = m.assemble(K_e)
-        data["M"] = (m.assemble(M_e) + m.M_fixed).tocsc()
+        M8, C8, K8 = m.elements.inertia_matrices(l, l_d, l_dd, scalar=True)
+        if not m.moving:
+            C8 = K8 = None
+        data = _TimeData(m, l, M8, C8, K8)
         self._t_cache = (t, data)
         return data
 
     def mass(self, t):
         return self._at(t)["M"]
 
+    def _scatter(self, v_e):
+        """System vector (n_coords,) from element vectors (n, 24); hub entries 0."""
+        m = self.m
+        f = np.zeros(m.n_coords)
+        fb = f[m.beam_slice].reshape(m.n_nodes, 12)      # a view into f
+        fb[:-1] += v_e[:, :12]
+        fb[1:] += v_e[:, 12:]
+        return f
+
+    def mass_product(self, a, t):
+        """M(t) a; while deploying without assembling M (element products with the 8x8 factors, hub block
+        and tip mass), since M changes every step."""
+        m = self.m
+        n = m.config.elements
+        d = self._at(t)
+        if not m.moving:
+            return d["M"] @ a           # fixed length: M is built once and kept; one sparse matvec is cheapest
+        out = self._scatter((d["M8"] @ a[m.dofs].reshape(n, 8, 3)).reshape(n, 24))
+        if m.hub_free:
+            out[:12] += m._hub_mass @ a[:12]
+        out[m.tip_slice] += m.config.tip_mass * a[m.tip_slice]
+        return out
+
     def forces(self, q, v, t, jacobian):
         m = self.m
+        n = m.config.elements
         d = self._at(t)
-        qb = q[m.beam_slice]
-        q_e = m.mesh.gather(qb)
+        q_e = q[m.dofs]
         Q_e, dQ_e = m.elements.elastic_forces(q_e, d["l"], jacobian=jacobian)
         inp = self.inputs
         if m.thermal:
@@ -191,14 +250,15 @@ class _BoomProblem:
             Q_e = Q_e - QT_e
             if jacobian:
                 dQ_e = dQ_e - dQT_e
-        f = np.zeros(m.n_coords)
-        f[m.beam_slice] = m.mesh.scatter_vector(Q_e)
+        if m.moving:
+            # moving-mesh inertia C v + K q element by element (8x8 factors), summed with Q before the scatter
+            inert = d["C8"] @ v[m.dofs].reshape(n, 8, 3) + d["K8"] @ q_e.reshape(n, 8, 3)
+            Q_e = Q_e + inert.reshape(n, 24)
+        f = self._scatter(Q_e)
         f[m.tip_slice] -= inp.tip_force
         if m.hub_free and np.any(inp.hub_torque):
             f[:12] -= rigid_hub.torque_generalized_force(q[:12], inp.hub_torque, m.config.hub_height)
         K_t = C_t = None
-        if m.moving:
-            f += d["C"] @ v + d["K"] @ q
         if jacobian:
             K_t = m.assemble(dQ_e)
             if m.moving:
@@ -208,26 +268,52 @@ class _BoomProblem:
                 C_t = m.zero
         return f, K_t, C_t
 
-    def saddle_matrix(self, q, v, lam, t, cM, cC, cK):
-        """[[S, Phi_q^T], [Phi_q, 0]] with S = cM M + cC C + cK (K_t + H), on the model's fixed pattern.
+    def saddle_values(self, q, v, lam, t, cM, cC, cK):
+        """Values of [[S, Phi_q^T], [Phi_q, 0]], S = cM M + cC C + cK (K_t + H), on ``saddle_layout``, and
+        the diagonal of S (generalized_alpha's fast path).
 
-        One weighted bincount of all element, hub, tip and constraint blocks (generalized_alpha's fast path).
+        The element blocks are cK dQ/dq (24 x 24) plus (cM M8 + cC C8 + cK (K8 - KT8)) (x) I3; one weighted
+        bincount sums them with the hub, tip and constraint blocks into the fixed pattern.
         """
         m = self.m
+        n = m.config.elements
         d = self._at(t)
-        q_e = m.mesh.gather(q[m.beam_slice])
-        _, dQ_e = m.elements.elastic_forces(q_e, d["l"], jacobian=True)
+        q_e = q[m.dofs]
+        _, E = m.elements.elastic_forces(q_e, d["l"], jacobian=True)
+        S8 = cM * d["M8"]
         if m.thermal:
             inp = self.inputs
-            dQ_e = dQ_e - m.elements.thermal_forces(q_e, d["l"], inp.T0, inp.T1, inp.T2, jacobian=True)[1]
-        E = cM * d["M_e"] + cK * dQ_e
+            KT8 = m.elements.thermal_forces(q_e, d["l"], inp.T0, inp.T1, inp.T2, jacobian=True, scalar=True)[1]
+            S8 = S8 - cK * KT8
         if m.moving:
-            E = E + cC * d["C_e"] + cK * d["K_e"]
+            S8 = S8 + cC * d["C8"] + cK * d["K8"]
+        E *= cK
+        E5 = E.reshape(n, 8, 3, 8, 3)
+        for i in range(3):                   # + S8 (x) I3: three strided adds
+            E5[:, :, i, :, i] += S8
         _, Jb, Hb = self.constraint_blocks(q, t, lam)
-        w = np.concatenate([E.ravel(), cM * m.fixed_mass_values, cK * Hb.ravel(), Jb.ravel(), Jb.ravel()])
+        Jv = Jb.ravel()[m.constraint_G_nonzero]
+        w = np.concatenate([E.ravel(), cM * m.fixed_mass_values, cK * Hb.ravel()[m.constraint_H_nonzero], Jv, Jv])
         data = np.bincount(m.saddle_slot, weights=w, minlength=m.saddle_nnz)
+        return data, data[m.saddle_diag_slots]
+
+    def saddle_matrix(self, q, v, lam, t, cM, cC, cK):
+        """[[S, Phi_q^T], [Phi_q, 0]] as a CSC matrix (``saddle_values`` on the fixed pattern) and diag(S)."""
+        m = self.m
+        data, diag_S = self.saddle_values(q, v, lam, t, cM, cC, cK)
         A = sp.csc_matrix((data, m.saddle_indices, m.saddle_indptr), shape=(m.n_coords + m.n_constraints,) * 2)
-        return A, data[m.saddle_diag_slots]
+        return A, diag_S
+
+    def rotation(self, q, t):
+        """Hub frame [u, v, (r_j - r_i)/L-bar] (3 x 3) at (q, t), or None for a clamped hub.
+
+        generalized_alpha turns a reused iteration matrix with the hub (GeneralizedAlpha._rotation): the
+        whole craft spins, and a one-step-old matrix is only a good one once turned.
+        """
+        m = self.m
+        if m.config.hub == "clamped":
+            return None
+        return rigid_hub._hub_frame_kernel(self._hub(q, t)[0], m.config.hub_height)
 
     # ---- constraints
     def _hub(self, q, t):
@@ -235,38 +321,28 @@ class _BoomProblem:
         if m.hub_free:
             return q[:12], None, None
         if m.config.hub == "spin-driven":
-            return rigid_hub.prescribed_spin(t, m.config.spin_rate, m.config.hub_height)
+            if self._spin_cache is None or self._spin_cache[0] != t:
+                self._spin_cache = (t, rigid_hub.prescribed_spin(t, m.config.spin_rate, m.config.hub_height))
+            return self._spin_cache[1]
         return m.qh0, np.zeros(12), np.zeros(12)
 
     def constraint_blocks(self, q, t, lam=None):
         """(Phi, G, H): values, the dense Jacobian block G = dPhi/de[:w] and, with lam, the dense block H.
 
         Constraints touch only the hub and node 1, i.e. the leading w = 24 (free hub) or 12 coordinates.
+        Every constraint is at most quadratic in x = [q_hub, q_1], Phi_k = 1/2 x.H_k x + b_k.x + c_k with
+        constant H_k, b_k, c_k (BoomStructure._setup_constraint_form), so one matrix-vector product gives
+        Phi_x = H x + b and Phi = 1/2 (Phi_x + b).x + c, and H = lam . H_k; no per-call validation or
+        3-vector arithmetic in this hot path (6 calls per step).
         """
         m = self.m
         nb0 = m.beam_slice.start
-        qh = self._hub(q, t)[0]
-        q1 = q[nb0:nb0 + 12]
-        lam_joint = None if lam is None else lam[-m.n_joint:]
-        Pj, Jh, Jn, Hj = m.joint(qh, q1, lam=lam_joint)
-        if m.hub_free:
-            lam_rb = None if lam is None else lam[:6]
-            Pr, Jr, Hr = rigid_hub.rigid_body_constraints(qh, m.config.hub_height, lam=lam_rb)
-            Phi = np.concatenate([Pr, Pj])
-            G = np.zeros((m.n_constraints, 24))
-            G[:6, :12] = Jr
-            G[6:, :12] = Jh
-            G[6:, 12:] = Jn
-        else:
-            Phi, G = Pj, Jn
-        H = None
-        if lam is not None:
-            if m.hub_free:
-                H = Hj.copy()
-                H[:12, :12] += Hr
-            else:
-                H = Hj[12:, 12:]
-        return Phi, G, H
+        x = np.concatenate([self._hub(q, t)[0], q[nb0:nb0 + 12]])
+        Gx = (m.constraint_form_H @ x).reshape(m.n_constraints, 24) + m.constraint_form_b
+        Phi = 0.5 * ((Gx + m.constraint_form_b) @ x) + m.constraint_form_c
+        w = m.constraint_width
+        H = None if lam is None else (lam @ m.constraint_hessian_basis).reshape(w, w)
+        return Phi, Gx[:, 24 - w:], H
 
     def constraints(self, q, t, lam=None):
         m = self.m
@@ -277,17 +353,10 @@ class _BoomProblem:
     def constraint_residual(self, q, t, lam):
         """(Phi, Phi_q^T lam): the constraint part of the Newton residual, with no sparse matrix built."""
         m = self.m
-        nb0 = m.beam_slice.start
-        qh = self._hub(q, t)[0]
-        Pj, Jh, Jn, _ = m.joint(qh, q[nb0:nb0 + 12])
+        Phi, G, _ = self.constraint_blocks(q, t)
         f = np.zeros(m.n_coords)
-        lj = lam[-m.n_joint:]
-        f[nb0:nb0 + 12] = Jn.T @ lj
-        if m.hub_free:
-            Pr, Jr, _ = rigid_hub.rigid_body_constraints(qh, m.config.hub_height)
-            f[:12] = Jr.T @ lam[:6] + Jh.T @ lj
-            return np.concatenate([Pr, Pj]), f
-        return Pj, f
+        f[:m.constraint_width] = lam @ G
+        return Phi, f
 
     def constraint_velocity_rhs(self, q, t):
         m = self.m
@@ -359,6 +428,9 @@ class BoomStructure:
         self.M_fixed = Mf.tocsr()
         self._hub_mass = rigid_hub.mass_matrix(c.hub_mass, c.hub_radius) if self.hub_free else None
         self.zero = sp.csr_matrix((self.n_coords, self.n_coords))
+        self.dofs = self.beam_slice.start + self.mesh.element_dofs     # (n, 24) system indices per element
+        self.constraint_width = self.beam_slice.start + 12             # constraints touch [hub,] node 1 only
+        self._setup_constraint_form()
         self._setup_pattern()
         self._setup_saddle_pattern()
         self.integrator = GeneralizedAlpha(c.spectral_radius, tol=c.newton_tolerance,
@@ -385,10 +457,12 @@ class BoomStructure:
         c_e = np.broadcast_to(dofs[:, None, :], (n, 24, 24)).ravel()
         Mf = self.M_fixed.tocoo()
         self.fixed_mass_values = Mf.data.copy()
-        rh, ch = np.meshgrid(np.arange(w), np.arange(w), indexing="ij")
-        rg, cg = np.meshgrid(np.arange(mc), np.arange(w), indexing="ij")
-        rows = np.concatenate([r_e, Mf.row, rh.ravel(), N + rg.ravel(), cg.ravel()])
-        cols = np.concatenate([c_e, Mf.col, ch.ravel(), cg.ravel(), N + rg.ravel()])
+        # only the structural non-zeros of the constraint blocks (the rigid-body rows do not touch node 1):
+        # they set the bandwidth of the banded LU
+        rh, ch = np.unravel_index(self.constraint_H_nonzero, (w, w))
+        rg, cg = np.unravel_index(self.constraint_G_nonzero, (mc, w))
+        rows = np.concatenate([r_e, Mf.row, rh, N + rg, cg])
+        cols = np.concatenate([c_e, Mf.col, ch, cg, N + rg])
         T = N + mc
         uniq, self.saddle_slot = np.unique(cols.astype(np.int64) * T + rows, return_inverse=True)
         self.saddle_indices = (uniq % T).astype(np.int32)
@@ -397,6 +471,62 @@ class BoomStructure:
         diag_keys = np.arange(N, dtype=np.int64) * T + np.arange(N)
         self.saddle_diag_slots = np.searchsorted(uniq, diag_keys)
         assert np.all(uniq[self.saddle_diag_slots] == diag_keys)
+        # banded order: [rigid-body rows, hub,] joint rows, then the beam node by node.  The joint couples
+        # the hub and node 1 only and each element two neighbouring nodes, so the half-bandwidths are 23
+        # (one element's 24 coordinates), not N
+        rows_c = N + np.arange(mc)
+        if self.hub_free:
+            order = np.concatenate([rows_c[:6], np.arange(12), rows_c[6:], np.arange(12, N)])
+        else:
+            order = np.concatenate([rows_c, np.arange(N)])
+        self.saddle_layout = SaddleLayout(self.saddle_indices, (uniq // T).astype(np.int32), N, mc, order=order)
+
+    def _setup_constraint_form(self):
+        """Constant H_k (24, 24), b_k (24,), c_k of Phi_k(x) = 1/2 x.H_k x + b_k.x + c_k, x = [q_hub, q_1].
+
+        From rigid_hub's reference functions: H_k their (constant) Hessian bases, b = Phi_x(0), c = Phi(0);
+        checked against the reference functions at the start configuration (a constraint that is not
+        quadratic would fail here, not silently in the Newton iteration).
+        """
+        c = self.config
+        blocks = []
+        if self.hub_free:
+            rb = np.zeros((6, 24, 24))
+            rb[:, :12, :12] = rigid_hub.RIGID_BODY_HESSIAN_BASIS
+            blocks.append(rb)
+        blocks.append(rigid_hub.JOINT_HESSIAN_BASIS)
+        if self.section_clamp:
+            blocks.append(rigid_hub.SECTION_CLAMP_HESSIAN_BASIS)
+        H = np.concatenate(blocks)
+
+        def reference(qh, q1):
+            phi, jac = [], []
+            if self.hub_free:
+                P, J, _ = rigid_hub.rigid_body_constraints(qh, c.hub_height)
+                phi.append(P)
+                jac.append(np.hstack([J, np.zeros((6, 12))]))
+            P, Jh, Jn, _ = self.joint(qh, q1)
+            phi.append(P)
+            jac.append(np.hstack([Jh, Jn]))
+            return np.concatenate(phi), np.vstack(jac)
+
+        c0, b = reference(np.zeros(12), np.zeros(12))
+        self.constraint_form_H = np.ascontiguousarray(H.reshape(-1, 24))
+        self.constraint_form_b = b
+        self.constraint_form_c = c0
+        self.constraint_hessian_basis = np.ascontiguousarray(
+            H[:, 24 - self.constraint_width:, 24 - self.constraint_width:]).reshape(self.n_constraints, -1)
+        # structural non-zeros of G = Phi_x[:, -w:] (rows of H_k or b_k) and of H = lam . H_k, flat indices
+        w = self.constraint_width
+        Hw = H[:, 24 - w:, 24 - w:]
+        self.constraint_G_nonzero = np.flatnonzero((np.abs(H).sum(axis=1)[:, 24 - w:] > 0) | (b[:, 24 - w:] != 0))
+        self.constraint_H_nonzero = np.flatnonzero(np.abs(Hw).sum(axis=0) > 0)
+        rng = np.random.default_rng(0)
+        for x in (np.concatenate([self.qh0, self.qh0]), rng.standard_normal(24)):
+            P, J = reference(x[:12], x[12:])
+            Gx = (self.constraint_form_H @ x).reshape(-1, 24) + b
+            assert np.allclose(Gx, J, rtol=1e-12, atol=1e-12)
+            assert np.allclose(0.5 * (Gx + b) @ x + c0, P, rtol=1e-12, atol=1e-12)
 
     def _setup_pattern(self):
         """CSC pattern of the assembled element matrices in system numbering (computed once)."""
@@ -445,6 +575,17 @@ class BoomStructure:
 
     def check_inputs(self, inputs: StructuralInputs):
         """Raise ValueError naming the first bad input value."""
+        # fast path (every advance call): one finiteness test over all values; the loops below name the culprit
+        try:
+            temps = np.concatenate([np.asarray(getattr(inputs, k), dtype=float).reshape(-1) for k in ("T0", "T1", "T2")])
+            loads = np.concatenate([np.asarray(inputs.tip_force, dtype=float).reshape(-1),
+                                    np.asarray(inputs.hub_torque, dtype=float).reshape(-1)])
+            if (temps.size == 3 * self.n_nodes and np.isfinite(temps).all() and np.isfinite(loads).all()
+                    and np.shape(inputs.T0) == np.shape(inputs.T1) == np.shape(inputs.T2) == (self.n_nodes,)
+                    and temps[:self.n_nodes].min() > 0.0):
+                return
+        except (TypeError, ValueError):
+            pass
         for name in ("T0", "T1", "T2"):
             arr = np.asarray(getattr(inputs, name), dtype=float)
             if arr.shape != (self.n_nodes,):
@@ -579,15 +720,36 @@ class BoomStructure:
         h = self.config.time_step
         if t_end - state.alpha.t <= 1e-14 * max(1.0, abs(t_end)):
             return dataclasses.replace(state, newton_iterations=0, rejected_steps=0, steps=0)
+        adaptive = self.config.step_tolerance > 0.0
         try:
             alpha, stats = self.integrator.advance(self.problem, state.alpha, t_end, h,
-                                                   h_min=h * H_MIN_FRACTION)
+                                                   h_min=h * H_MIN_FRACTION,
+                                                   tolerance=self.config.step_tolerance if adaptive else None,
+                                                   error_scale=self.error_scale if adaptive else None)
         except NewtonFailure as exc:
             raise StructuralSolverError(f"structural solver failed: {exc}") from exc
         if not np.all(np.isfinite(alpha.q)):
             raise StructuralSolverError(f"structural solution is not finite at t={alpha.t}")
         return StructuralState(alpha=alpha, newton_iterations=stats.newton_iterations,
                                rejected_steps=stats.rejected, steps=stats.steps)
+
+    def error_scale(self, t):
+        """Lever arm [m] that turns each coordinate's error into a material-point displacement.
+
+        A material point sits at r + y r_y + z r_z and along the element at N(xi) e with the slope shape
+        function l xi (1 - xi)^2 <= 4 l / 27, so: positions 1, r_x 4 l(t)/27, r_y and r_z the section's
+        half-size (the stiff cross-section modes then count only by what they move a point of the wall);
+        hub: the axis points 1, the directions u and v the hub radius (a point on its rim).
+        """
+        n = self.config.elements
+        l = self.length(t)[0] / n
+        c = self.config
+        half = c.radius if c.section == "tube" else 0.5 * max(c.width, c.height)
+        node = np.repeat([1.0, 4.0 * l / 27.0, half, half], 3)
+        w = np.tile(node, n + 1)
+        if self.hub_free:
+            w = np.concatenate([np.repeat([1.0, 1.0, c.hub_radius, c.hub_radius], 3), w])
+        return w
 
     # ---- outputs
     def hub_coordinates(self, state):
@@ -606,10 +768,10 @@ class BoomStructure:
         qb, vb = a.q[self.beam_slice], a.v[self.beam_slice]
         nodes = qb.reshape(n + 1, 4, 3)
         qh, qh_d = self.hub_coordinates(state)
-        A = rigid_hub.hub_frame(qh, c.hub_height)
+        A = rigid_hub._hub_frame_kernel(qh, c.hub_height)        # qh is the solver's: no validation
         d = A.T @ (nodes[-1, 0] - nodes[0, 0])
         L, L_d, _ = self.length(a.t)
-        angle_unsigned, angle_planar = rigid_hub.attitude_angle(qh, c.hub_height)
+        angle_unsigned, angle_planar = rigid_hub._attitude_kernel(A[:, 2])
         angle = angle_planar if c.spin_rate == 0.0 else angle_unsigned
         Phi = self.constraint_values(a.q, a.t)
         return {
@@ -627,16 +789,13 @@ class BoomStructure:
             "constraint_residual": float(np.max(np.abs(Phi))),
             "newton_iterations": int(state.newton_iterations),
             "rejected_steps": int(state.rejected_steps),
+            "structural_steps": int(state.steps),
+            "step_size": float(a.h_last),
         }
 
     def constraint_values(self, q, t):
         """Phi(q, t) of all constraints, without Jacobians (for the output residual)."""
-        nb0 = self.beam_slice.start
-        qh = self.problem._hub(q, t)[0]
-        Phi = self.joint(qh, q[nb0:nb0 + 12])[0]
-        if self.hub_free:
-            Phi = np.concatenate([rigid_hub.rigid_body_constraints(qh, self.config.hub_height)[0], Phi])
-        return Phi
+        return self.problem.constraint_blocks(np.asarray(q, dtype=float), t)[0]
 
     def kinetic_energy(self, state) -> float:
         """Material kinetic energy of boom (including the mesh motion), tip mass and hub [J].
@@ -652,11 +811,13 @@ class BoomStructure:
         qb, vb = a.q[self.beam_slice], a.v[self.beam_slice]
         E = self.mesh.gather(qb).reshape(n, 8, 3)
         Ed = self.mesh.gather(vb).reshape(n, 8, 3)
-        M8 = self.elements.inertia_matrices(l, l_d, L_dd / n, scalar=True)[0]
-        T = 0.5 * float(np.einsum("nai,nab,nbi->", Ed, M8, Ed))
+        d = self.problem._at(a.t)            # the integrator's last time: cached
+        # sum_n tr(Ed^T M8 Ed) as element-wise products of batched matmuls (a three-operand einsum is ~10x slower)
+        T = 0.5 * float(np.sum(Ed * (d["M8"] @ Ed)))
         if self.moving and l_d != 0.0:
-            G1, G2 = self.elements.velocity_matrices(l, l_d, scalar=True)
-            T += float(np.einsum("nai,nab,nbi->", Ed, G1, E)) + 0.5 * float(np.einsum("nai,nab,nbi->", E, G2, E))
+            G1 = 0.5 * d["C8"]                # G1 = C_e / 2 (exactly: C8 = 2 (l_dot/l) F phipsi)
+            G2 = self.elements.velocity_matrices(l, l_d, scalar=True)[1]
+            T += float(np.sum(Ed * (G1 @ E))) + 0.5 * float(np.sum(E * (G2 @ E)))
         T += 0.5 * c.tip_mass * float(vb[12 * n:12 * n + 3] @ vb[12 * n:12 * n + 3])
         if self.hub_free:       # a clamped or spin-driven hub is driven, not part of the dynamic system
             qh, qh_d = self.hub_coordinates(state)

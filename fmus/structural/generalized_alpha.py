@@ -27,13 +27,17 @@ the dynamic rows are multiplied by beta h^2 and the multiplier unknown is lam_ti
 
 stays O(1) as h -> 0 (unscaled, its condition number grows like h^-4).  On top of that the matrix is
 equilibrated symmetrically (Jacobi on the dynamic block, row-max on the constraint block), because the
-boom mixes a 500 kg hub with 1e-11 kg m^2 gradient inertias.  Sparse LU with partial pivoting (SuperLU);
-every solve's backward error is checked.
+boom mixes a 500 kg hub with 1e-11 kg m^2 gradient inertias.  LU with partial pivoting: banded (LAPACK
+dgbtrf, cost linear in n) when the problem gives its matrix as values on a ``SaddleLayout`` with a banding
+order, else sparse (SuperLU); every solve's backward error is checked.
 
 Newton starts from a predictor that extrapolates smooth coordinates and holds stiff, numerically damped ones
 (``GeneralizedAlpha._predict``): on the assembled boom, extrapolating the 1e9 m/s^2 accelerations of the
 cross-section gradients made Newton fail.  Modified Newton keeps the LU across iterations and steps and
-refreshes it when the observed contraction predicts more than REFRESH_ITERATIONS further iterations.
+refreshes it when the observed contraction predicts more than REFRESH_ITERATIONS further iterations.  A
+problem with a body frame (``rotation``, ``rotating_triples``) has a reused LU turned with it (``_rotation``):
+the iteration matrix of a turned configuration is the turned matrix, and without this a spinning craft
+needs a new matrix every step.
 
 Convergence (all three must hold, tolerances relative so that the stiff axial/bending ratio EA/EI ~ 2e4 of
 the boom does not put an absolute test at the round-off floor):
@@ -62,6 +66,7 @@ restarts a smaller O(h) transient of the same kind.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -69,6 +74,7 @@ from typing import Protocol
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.linalg.lapack import dgbtrf as _dgbtrf, dgbtrs as _dgbtrs
 
 # --- tuning constants -------------------------------------------------------------------------------------------
 NEWTON_TOL = 1e-10              # relative increment ||dq||/(1+||q||), and constraint residual / (1 + ||q||) [m]
@@ -90,9 +96,18 @@ PREDICTOR = "auto"              # Newton start: extrapolate smooth coordinates, 
 EXTRAPOLATE_MIN_DALPHA = 0.05   # predictor uses da/dt = (acc - a)/((alpha_m - alpha_f) h) only when |alpha_m - alpha_f|
                                 # is at least this (rho_inf <~ 0.9); nearer 1 it would amplify noise in acc
 DIAG_FLOOR = 1e-300             # floor of |diagonal| in the equilibration (a coordinate with no mass/stiffness)
+ROTATION_NEGLIGIBLE = 1e-12     # a reused matrix is not turned (see _rotation) for smaller rotation entries
 H_RELATIVE_MATCH = 1e-9         # a cached factorisation is reused for step sizes equal to this relative precision
 DEFAULT_MIN_STEP_FRACTION = 2.0**-10   # advance(): default h_min = h * this
 STEP_SLACK = 1e-9               # advance(): a remainder within this relative margin of h is taken in one step
+STEP_SAFETY = 0.8               # adaptive advance(): aim at this fraction of the step the error estimate allows
+STEP_GROW_MAX = 2.0             # adaptive: largest growth of the step after an accepted step
+STEP_GROW_MIN = 1.25            # adaptive: a smaller growth is not taken (keeps the step and its LU)
+STEP_KEEP = 0.9                 # adaptive: an accepted step is kept unless its error allows less than this x h
+                                # (small shrinks would cost a new LU each; a step that grew too long is
+                                # rejected by the next error check)
+STEP_SHRINK_MIN = 0.2           # adaptive: after a rejected step the step shrinks by a factor in
+STEP_SHRINK_MAX = 0.7           #   [STEP_SHRINK_MIN, STEP_SHRINK_MAX]
 
 
 class DAEProblem(Protocol):
@@ -101,7 +116,11 @@ class DAEProblem(Protocol):
     Optional fast path: a problem may also offer ``saddle_matrix(q, v, lam, t, cM, cC, cK) -> (A, diag_S)``,
     the iteration matrix [[S, Phi_q^T], [Phi_q, 0]] with S = cM M + cC C_t + cK (K_t + H), assembled on its
     own fixed sparsity pattern, and the diagonal of S; the integrator then skips its sparse arithmetic.
-    And ``constraint_residual(q, t, lam) -> (Phi, Phi_q^T lam)`` for the Newton residual without a Jacobian.
+    Better, ``saddle_layout`` (a SaddleLayout) with ``saddle_values(...) -> (values, diag_S)``: the same
+    matrix as values on that layout, factored by the banded LU.  ``constraint_residual(q, t, lam) -> (Phi,
+    Phi_q^T lam)`` and ``mass_product(a, t) -> M(t) a`` give the Newton residual without sparse matrices.
+    ``rotation(q, t) -> (3, 3)`` (orthonormal body frame, or None) with ``rotating_triples`` ((k, 3) indices
+    of the unknowns [q, lam] that are components of one global 3-vector) lets a reused LU turn with the body.
     """
 
     n_coords: int
@@ -139,11 +158,13 @@ class AlphaState:
     lam: np.ndarray
     dq_last: np.ndarray | None = None
     h_last: float = 0.0
+    h_next: float = 0.0          # adaptive stepping: the step size proposed for the next step (0: none yet)
 
     def copy(self) -> "AlphaState":
         """Deep copy."""
         return AlphaState(float(self.t), self.q.copy(), self.v.copy(), self.a.copy(), self.acc.copy(),
-                          self.lam.copy(), None if self.dq_last is None else self.dq_last.copy(), self.h_last)
+                          self.lam.copy(), None if self.dq_last is None else self.dq_last.copy(), self.h_last,
+                          self.h_next)
 
 
 @dataclass
@@ -171,6 +192,9 @@ class AdvanceStats:
     factorizations: int = 0
     max_constraint_norm: float = 0.0
     min_step: float = np.inf
+    max_step: float = 0.0
+    max_error: float = 0.0             # adaptive: largest accepted local error / tolerance [-]
+    error_rejected: int = 0            # adaptive: steps rejected for their local error (also in ``rejected``)
     time_residual: float = 0.0         # problem.forces/constraints callbacks without Jacobian
     time_jacobian: float = 0.0         # problem.forces/constraints with Jacobian
     time_factorization: float = 0.0    # iteration-matrix assembly (after the callbacks), equilibration and LU
@@ -206,6 +230,125 @@ def _as_sparse(A, shape):
     if A.shape != shape:
         raise ValueError(f"matrix has shape {A.shape}, expected {shape}")
     return sp.csr_matrix(A)
+
+
+class SaddleLayout:
+    """Fixed entry positions of a problem's iteration matrix [[S, Phi_q^T], [Phi_q, 0]] (banded fast path).
+
+    A problem that offers ``saddle_values`` returns the matrix as values at these positions.  ``order``
+    lists the unknowns (coordinates 0..n-1, multipliers n..n+m-1) in an order that makes the matrix banded
+    (for a chain-like structure: each constraint block next to the coordinates it couples); None: reverse
+    Cuthill-McKee on the pattern.  The LU is then LAPACK's banded one (dgbtrf, partial pivoting), whose
+    cost is linear in n + m for a fixed bandwidth: 0.07 ms at n + m = 158 (free hub, 10 elements; half-
+    bandwidths 26) against 0.4 ms for SuperLU.
+
+    Parameters
+    ----------
+    rows, cols : array of int (nnz,)
+        Unique (row, column) of every stored entry, in the numbering of the unknowns [q, lam].
+    n, m : int
+        Numbers of coordinates and constraints.
+    order : array of int (n + m,), optional
+        New position -> unknown.
+    """
+
+    def __init__(self, rows, cols, n, m, order=None):
+        rows = np.asarray(rows, dtype=np.int64)
+        cols = np.asarray(cols, dtype=np.int64)
+        N = n + m
+        if order is None:
+            from scipy.sparse.csgraph import reverse_cuthill_mckee
+            P = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(N, N))
+            order = reverse_cuthill_mckee((P + P.T).tocsr(), symmetric_mode=True)
+        order = np.asarray(order, dtype=np.int64)
+        if sorted(order.tolist()) != list(range(N)):
+            raise ValueError("order must be a permutation of the n + m unknowns")
+        inv = np.empty(N, dtype=np.int64)
+        inv[order] = np.arange(N)
+        pr, pc = inv[rows], inv[cols]                 # positions in the banded order
+        self.n, self.m = int(n), int(m)
+        self.rows, self.cols = rows, cols
+        self.order = order
+        self.kl = int(max(0, (pr - pc).max(initial=0)))
+        self.ku = int(max(0, (pc - pr).max(initial=0)))
+        kl, ku = self.kl, self.ku
+        self.ld_lu = 2 * kl + ku + 1                  # LAPACK band storage with room for the pivoting fill
+        # Fortran-order flat positions: band[kl + ku + i - j, j] = A[i, j]
+        self.pos_lu = (kl + ku + pr - pc) + pc * self.ld_lu
+        self.prow = pr
+        # CSR of the banded-order matrix for the backward-error check (a sparse matvec: BLAS dgbmv is
+        # multi-threaded from N ~ 500 on, and on a loaded 2-core machine its thread start costs ~7 ms)
+        self.csr_index = np.argsort(pr * N + pc, kind="stable")
+        self.csr_indices = pc[self.csr_index].astype(np.int32)
+        self.csr_indptr = np.searchsorted(pr[self.csr_index], np.arange(N + 1)).astype(np.int32)
+        g = (rows >= n) & (cols < n)                  # the Phi_q block, for the equilibration
+        self.g_index = np.flatnonzero(g)
+        self.g_rows = rows[g] - n
+        self.g_cols = cols[g]
+
+
+class _BandedFactorization:
+    """Equilibrated banded LU (LAPACK dgbtrf) of [[S, G^T], [G, 0]] given as values on a SaddleLayout.
+
+    Same equilibration, backward-error check and refinement as _Factorization; the unknowns are permuted
+    into the layout's banded order inside (norms are permutation invariant, so the check is unchanged).
+    """
+
+    def __init__(self, layout, values, diag_S, equilibrate=True):
+        n, m = layout.n, layout.m
+        N = n + m
+        data = np.asarray(values, dtype=float)
+        self.diag_S = diag_S
+        if equilibrate:
+            adiag = np.abs(diag_S)
+            floor = max(DIAG_FLOOR, np.finfo(float).eps * (adiag.max() if n else 1.0) * 1e-3)
+            d = np.empty(N)
+            d[:n] = 1.0 / np.sqrt(np.maximum(adiag, floor))
+            gmax = np.zeros(m)
+            if m:
+                gi = layout.g_index
+                np.maximum.at(gmax, layout.g_rows, np.abs(data[gi]) * d[layout.g_cols])
+            d[n:] = 1.0 / np.where(gmax > 0.0, gmax, 1.0)
+            data = data * d[layout.rows] * d[layout.cols]
+        else:
+            d = np.ones(N)
+        self.d = d
+        self.n, self.m = n, m
+        self.layout = layout
+        kl, ku = layout.kl, layout.ku
+        ab = np.zeros(layout.ld_lu * N)
+        ab[layout.pos_lu] = data
+        self.A = sp.csr_matrix((data[layout.csr_index], layout.csr_indices, layout.csr_indptr), shape=(N, N))
+        self.normA = float(np.bincount(layout.prow, weights=np.abs(data), minlength=N).max()) if N else 0.0
+        self.dp = d[layout.order]                     # scaling in the banded order
+        self.lu, self.piv, info = _dgbtrf(ab.reshape((layout.ld_lu, N), order="F"), kl, ku, overwrite_ab=1)
+        if info > 0:
+            raise NewtonFailure(f"iteration matrix is singular: zero pivot U[{info - 1}, {info - 1}]",
+                                reason="singular matrix")
+
+    def solve(self, b, counters=None):
+        """Solve A x = b; check the normwise backward error, refine once if it is too large."""
+        t_a = time.perf_counter()
+        lay = self.layout
+        N = lay.n + lay.m
+        kl, ku = lay.kl, lay.ku
+        be = b[lay.order] * self.dp
+        y = _dgbtrs(self.lu, kl, ku, be, self.piv)[0]
+        for attempt in range(2):
+            res = be - self.A @ y
+            scale = self.normA * _amax(y) + _amax(be)
+            err = _amax(res) / scale if scale > 0.0 else 0.0
+            if err <= LINEAR_BACKWARD_ERROR_TOL:
+                break
+            if attempt == 1 or not np.isfinite(err):
+                raise NewtonFailure(f"linear solve inaccurate: backward error {err:.3g} after refinement",
+                                    reason="ill-conditioned iteration matrix")
+            y = y + _dgbtrs(self.lu, kl, ku, res, self.piv)[0]
+        x = np.empty(N)
+        x[lay.order] = self.dp * y
+        if counters is not None:
+            counters["time_solve"] += time.perf_counter() - t_a
+        return x
 
 
 class _Factorization:
@@ -511,18 +654,30 @@ class GeneralizedAlpha:
         jac0 = self._counters["time_jacobian"]
         beta = self.beta
         s = beta * h * h if self.scaled else 1.0
-        if hasattr(problem, "saddle_matrix"):
+        cM = (1.0 - self.alpha_m) / (1.0 - self.alpha_f) / (beta * h * h) * s
+        if getattr(problem, "saddle_layout", None) is not None and hasattr(problem, "saddle_values"):
+            # values on the problem's fixed, banded-orderable pattern: no scipy.sparse object, banded LU
+            t_a = time.perf_counter()
+            values, diag_S = problem.saddle_values(q, v, lam, t, cM, self.gamma / (beta * h) * s, s)
+            self._counters["time_jacobian"] += time.perf_counter() - t_a
+            fac = _BandedFactorization(problem.saddle_layout, values, diag_S, self.equilibrate)
+        elif hasattr(problem, "saddle_matrix"):
             # the problem assembles [[S, Phi_q^T], [Phi_q, 0]] on its own fixed pattern (no sparse arithmetic)
             t_a = time.perf_counter()
-            cM = (1.0 - self.alpha_m) / (1.0 - self.alpha_f) / (beta * h * h) * s
             A, diag_S = problem.saddle_matrix(q, v, lam, t, cM, self.gamma / (beta * h) * s, s)
             self._counters["time_jacobian"] += time.perf_counter() - t_a
             fac = _Factorization(None, None, self.equilibrate,
                                  saddle=(A, problem.n_coords, problem.n_constraints, diag_S))
         else:
+            if M is None:
+                M = _as_sparse(problem.mass(t), (problem.n_coords, problem.n_coords))
             S, Phi_q = self._tangent(problem, q, v, lam, t, h, M)
             fac = _Factorization(S, Phi_q, self.equilibrate)
         t_b += self._counters["time_jacobian"] - jac0      # assembly of S counts as factorisation time
+        # orientation of the problem's body frame at the evaluation point, for the turned reuse (_rotation)
+        fac.frame = None
+        if hasattr(problem, "rotation") and getattr(problem, "rotating_triples", None) is not None:
+            fac.frame = problem.rotation(q, t)
         # row diagonals of the *scaled* matrix set the round-off floor of the residual test
         diag_scaled = np.abs(fac.diag_S * (beta * h * h / s))
         fac.floor_unit = ROUNDOFF_FACTOR * EPS / (beta * h * h) * diag_scaled + DIAG_FLOOR
@@ -589,6 +744,37 @@ class GeneralizedAlpha:
             return np.inf                 # would run out of iterations
         return need
 
+    @staticmethod
+    def _rotation(problem, fac, q, t):
+        """Rotation (3 x 3) of the problem's body frame since ``fac`` was evaluated, or None (none or negligible).
+
+        The iteration matrix of a rigidly turned configuration is the turned matrix, A(Q q) = Q A(q) Q^T
+        (elastic forces and constraint Jacobians are objective; mass and the moving-mesh terms are scalar
+        (x) I3), so a reused LU is applied as x = Q A_old^-1 Q^T b (``_solve``).  For the boom spinning at
+        3 rpm this is what keeps a one-step-old matrix usable: its contraction rate is 0.2-2 unturned
+        (the stiff axial direction of every element turned by 0.2 deg, seen by the soft bending ones) and
+        0.05-0.1 turned, the rest being the change of the length and the deformation.
+        """
+        frame = getattr(fac, "frame", None)
+        if frame is None:
+            return None
+        rot = problem.rotation(q, t) @ frame.T
+        if np.abs(rot - np.eye(3)).max() <= ROTATION_NEGLIGIBLE:
+            return None
+        return rot
+
+    @staticmethod
+    def _solve(problem, fac, b, counters, rot):
+        """fac.solve(b), with the matrix turned by ``rot``: Q A^-1 Q^T b over problem.rotating_triples."""
+        if rot is None:
+            return fac.solve(b, counters)
+        tri = problem.rotating_triples
+        b = b.copy()
+        b[tri] = b[tri] @ rot                  # Q^T b, each 3-vector b_k -> rot^T b_k (row form)
+        x = fac.solve(b, counters)
+        x[tri] = x[tri] @ rot.T                # Q x
+        return x
+
     def step(self, problem, state: AlphaState, h) -> tuple[AlphaState, StepInfo]:
         """One generalized-alpha step of size h [s] from ``state``; raises NewtonFailure if Newton fails."""
         return self._step_to(problem, state, state.t + float(h))
@@ -604,7 +790,8 @@ class GeneralizedAlpha:
         info = StepInfo()
         cnt = self._counters
 
-        M = _as_sparse(problem.mass(t1), (n, n))
+        fast_mass = hasattr(problem, "mass_product")      # M a without an assembled M (optional fast path)
+        M = None if fast_mass else _as_sparse(problem.mass(t1), (n, n))
         # affine maps q_{n+1} -> acc_{n+1}, v_{n+1}, a_{n+1} (Arnold-Bruls update formulas)
         q_base = state.q + h * state.v + h * h * (0.5 - beta) * state.acc
         v_base = state.v + h * (1.0 - gamma) * state.acc
@@ -621,6 +808,7 @@ class GeneralizedAlpha:
             ckey, cfac, ch = self._cache
             if ckey[0] is problem and ckey[1:] == key[1:] and abs(ch - h) <= H_RELATIVE_MATCH * h:
                 fac = cfac
+        rot = None if fac is None else self._rotation(problem, fac, q, t1)   # turn since fac was evaluated
         dq_prev = None
         theta = np.nan
         res_ratio = np.nan
@@ -639,8 +827,8 @@ class GeneralizedAlpha:
             else:
                 Phi, Phi_q, _ = problem.constraints(q, t1)
                 cf = _rmatvec(_as_sparse(Phi_q, (m, n)), lam, n)
+            Ma = problem.mass_product(a, t1) if fast_mass else M @ a
             cnt["time_residual"] += perf() - t_a
-            Ma = M @ a
             r = Ma + f + cf
             R[:n] = s * r
             R[n:] = Phi
@@ -669,8 +857,9 @@ class GeneralizedAlpha:
                 if fac is None or not self.modified_newton:
                     fac = self._build(problem, q, v, lam, t1, h, M, key)
                     built_at = k
+                    rot = None
                     info.factorizations += 1
-                dx = fac.solve(R, cnt)
+                dx = self._solve(problem, fac, R, cnt, rot)
                 dnorm = _amax(dx[:n])
                 if dq_prev is not None:
                     theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
@@ -683,6 +872,7 @@ class GeneralizedAlpha:
                         # reused matrix contracts too slowly: re-evaluate at the current iterate and redo the solve
                         fac = self._build(problem, q, v, lam, t1, h, M, key)
                         built_at = k
+                        rot = None
                         info.factorizations += 1
                         dx = fac.solve(R, cnt)
                         dnorm = _amax(dx[:n])
@@ -718,8 +908,45 @@ class GeneralizedAlpha:
         return AlphaState(float(t1), q, v, a, acc1, lam, q - state.q, h), info
 
     # ------------------------------------------------------------------------------------------------------------
-    def advance(self, problem, state: AlphaState, t_end, h, *, h_min=None) -> tuple[AlphaState, AdvanceStats]:
+    def local_error(self, old: AlphaState, new: AlphaState, scale=None):
+        """Estimated local truncation error of the step old -> new in q, weighted by ``scale`` [length].
+
+        Inserting the smooth solution into the update formula for q (module docstring) with
+        acc_n = a(t_n + (alpha_m - alpha_f) h) + O(h^2) gives
+
+            q_{n+1} - q(t_{n+1}) = (beta + (alpha_m - alpha_f)/2 - 1/6) h^3 dddq + O(h^4),
+
+        and h dddq ~ acc_{n+1} - acc_n, so e = c_e h^2 (acc_{n+1} - acc_n) with c_e = beta + (alpha_m - alpha_f)/2
+        - 1/6 (0.0864 for rho_inf = 0.8; the Zienkiewicz-Xie estimator of Newmark, extended by the alpha shift).
+        ``scale`` (n,) converts each coordinate's error into a length (1 for positions, a slope's lever arm
+        for gradients); the result is max_i |e_i| scale_i.  Where the step does not resolve a mode (omega h
+        >~ 1) the estimate is of the size of that mode's motion itself, which is what a step-size controller
+        must see.
+        """
+        h = new.t - old.t
+        e = np.abs(self.error_coefficient * h * h * (new.acc - old.acc))
+        if scale is not None:
+            e = e * scale
+        return float(np.max(e, initial=0.0))
+
+    @property
+    def error_coefficient(self):
+        """c_e of ``local_error``: beta + (alpha_m - alpha_f)/2 - 1/6 [-]."""
+        return self.beta + 0.5 * (self.alpha_m - self.alpha_f) - 1.0 / 6.0
+
+    def advance(self, problem, state: AlphaState, t_end, h, *, h_min=None, tolerance=None,
+                error_scale=None) -> tuple[AlphaState, AdvanceStats]:
         """Integrate from state.t to exactly t_end with steps <= h; halve on Newton failure.
+
+        Two step-size policies:
+
+        * fixed (``tolerance`` None): steps of h; a remainder between h and 2h is split into two equal steps.
+        * adaptive (``tolerance`` > 0, a length [m]): every accepted step has ``local_error`` <= tolerance;
+          a step above it is rejected and retried with the step the error predicts (local error ~ h^3), and
+          after an accepted step the next step is h_new = h min(GROW_MAX, SAFETY (tol/err)^(1/3)), never
+          above h.  Growth below GROW_MIN is not taken (a constant step keeps the modified-Newton matrix),
+          and each call covers [state.t, t_end] with equal steps, so that a stable step size stays the same
+          across calls (communication steps).  The proposal survives between calls in ``AlphaState.h_next``.
 
         Parameters
         ----------
@@ -755,19 +982,28 @@ class GeneralizedAlpha:
             raise ValueError(f"h_min must be in (0, h], got {h_min!r}")
         if not np.isfinite(t_end) or t_end < state.t - STEP_SLACK * h:
             raise ValueError(f"t_end={t_end!r} is before the state time {state.t!r}")
+        adaptive = tolerance is not None
+        if adaptive:
+            tolerance = float(tolerance)
+            if not (np.isfinite(tolerance) and tolerance > 0.0):
+                raise ValueError(f"tolerance must be > 0 m, got {tolerance!r}")
         stats = AdvanceStats()
         c0 = dict(self._counters)
         t_start = time.perf_counter()
-        h_cur = h
+        h_cur = min(h, state.h_next) if adaptive and state.h_next > 0.0 else h
         while True:
             remaining = t_end - state.t
             if remaining <= STEP_SLACK * h:
                 # round-off remainder (|t_end - t| <= 1e-9 h): relabel the time instead of a degenerate step
                 if state.t != t_end:
-                    state = AlphaState(t_end, state.q, state.v, state.a, state.acc, state.lam, state.dq_last,
-                                       state.h_last)
+                    state = dataclasses.replace(state, t=t_end)
                 break
-            if remaining <= h_cur * (1.0 + STEP_SLACK):
+            if adaptive:
+                # equal steps over the rest of the interval, none longer than h_cur
+                t_next = state.t + remaining / np.ceil(remaining / h_cur * (1.0 - STEP_SLACK))
+                if t_end - t_next <= STEP_SLACK * h:
+                    t_next = t_end
+            elif remaining <= h_cur * (1.0 + STEP_SLACK):
                 t_next = t_end
             elif remaining < 2.0 * h_cur:
                 t_next = state.t + 0.5 * remaining
@@ -788,12 +1024,45 @@ class GeneralizedAlpha:
                                         t=state.t, h=h_try, reason=exc.reason, info=exc.info) from exc
                 h_cur = 0.5 * h_try
                 continue
+            if adaptive:
+                scale = error_scale(t_next) if callable(error_scale) else error_scale
+                err = self.local_error(state, new_state, scale) / tolerance
+                # local error ~ h^3: the step that would just meet the tolerance, with a safety margin
+                factor = STEP_SAFETY * err ** (-1.0 / 3.0) if err > 0.0 else STEP_GROW_MAX
+                if err > 1.0:
+                    stats.rejected += 1
+                    stats.error_rejected += 1
+                    stats.newton_iterations += info.iterations
+                    stats.failures.append((state.t, h_try, f"local error {err:.3g} x tolerance"))
+                    h_new = h_try * max(STEP_SHRINK_MIN, min(factor, STEP_SHRINK_MAX))
+                    if h_new < h_min * (1.0 - STEP_SLACK):
+                        self._fill(stats, c0, t_start)
+                        raise NewtonFailure(f"generalized-alpha gave up at t={state.t:.9g} s: the local error "
+                                            f"{err:.3g} x tolerance needs a step below h_min={h_min:.3g} s",
+                                            t=state.t, h=h_try, reason="local error", info=info)
+                    h_cur = h_new
+                    continue
+                stats.max_error = max(stats.max_error, err)
+                h_allow = h_try * factor          # the step this error allows (with the safety margin)
+                if h_allow < STEP_KEEP * h_cur:
+                    h_cur = h_allow               # accepted, but near the limit (or a cut step was): shrink
+                else:
+                    # grow by at most STEP_GROW_MAX over the step actually tested (a step cut short to land
+                    # on t_end proves nothing about longer ones), and only by a worthwhile factor
+                    candidate = min(h, h_allow, STEP_GROW_MAX * h_try)
+                    if candidate >= STEP_GROW_MIN * h_cur:
+                        h_cur = candidate
+                # else: keep the step (and with it the modified-Newton factorisation)
+            else:
+                h_cur = min(h, 2.0 * h_cur)
             state = new_state
             stats.steps += 1
             stats.newton_iterations += info.iterations
             stats.max_constraint_norm = max(stats.max_constraint_norm, info.constraint_norm)
             stats.min_step = min(stats.min_step, h_try)
-            h_cur = min(h, 2.0 * h_cur)
+            stats.max_step = max(stats.max_step, h_try)
+        if adaptive:
+            state = dataclasses.replace(state, h_next=h_cur)
         self._fill(stats, c0, t_start)
         return state, stats
 
@@ -805,4 +1074,4 @@ class GeneralizedAlpha:
         stats.time_total = time.perf_counter() - t_start
 
 
-__all__ = ["AlphaState", "StepInfo", "AdvanceStats", "NewtonFailure", "GeneralizedAlpha", "DAEProblem"]
+__all__ = ["AlphaState", "StepInfo", "AdvanceStats", "NewtonFailure", "GeneralizedAlpha", "DAEProblem", "SaddleLayout"]

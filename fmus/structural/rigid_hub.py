@@ -16,6 +16,8 @@ functions return (Phi_q v)_q v, so that the acceleration right-hand side is gamm
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 I3 = np.eye(3)
@@ -116,6 +118,13 @@ def rigid_body_constraints(qh, height, lam=None):
     """
     qh = _vec("qh", qh, 12)
     L = _check_positive("hub.height", height)
+    Phi, J = _rigid_body_kernel(qh, L)
+    H = None if lam is None else _vec("lam", lam, 6) @ RIGID_BODY_HESSIAN_BASIS.reshape(6, 144)
+    return Phi, J, (None if H is None else H.reshape(12, 12))
+
+
+def _rigid_body_kernel(qh, L):
+    """(Phi (6,), Phi_q (6, 12)) of the rigid-body constraints; no validation (hot path: qh (12,) float)."""
     d = qh[RJ] - qh[RI]
     u, v = qh[U], qh[V]
     Phi = np.array([d @ d - L * L, u @ u - 1.0, v @ v - 1.0, u @ v, d @ u, d @ v])
@@ -126,15 +135,15 @@ def rigid_body_constraints(qh, height, lam=None):
     J[3, U], J[3, V] = v, u
     J[4, RI], J[4, RJ], J[4, U] = -u, u, d
     J[5, RI], J[5, RJ], J[5, V] = -v, v, d
-    H = None
-    if lam is not None:
-        lam = _vec("lam", lam, 6)
-        D = _select(1) - _select(0)       # d = D qh
-        Us, Vs = _select(2), _select(3)
-        H = (lam[0] * 2.0 * D.T @ D + lam[1] * 2.0 * Us.T @ Us + lam[2] * 2.0 * Vs.T @ Vs
-             + lam[3] * (Us.T @ Vs + Vs.T @ Us) + lam[4] * (D.T @ Us + Us.T @ D)
-             + lam[5] * (D.T @ Vs + Vs.T @ D))
-    return Phi, J, H
+    return Phi, J
+
+
+def _rigid_body_hessian_basis():
+    """H_k = d(Phi_q^T e_k)/dqh (6, 12, 12): constant, since all six constraints are quadratic in qh."""
+    D = _select(1) - _select(0)       # d = D qh
+    Us, Vs = _select(2), _select(3)
+    return np.array([2.0 * D.T @ D, 2.0 * Us.T @ Us, 2.0 * Vs.T @ Vs, Us.T @ Vs + Vs.T @ Us,
+                     D.T @ Us + Us.T @ D, D.T @ Vs + Vs.T @ D])
 
 
 def rigid_body_velocity_terms(qh, qh_dot, height=None):
@@ -183,33 +192,51 @@ def joint_constraints(qh, q1, radius, lam=None):
     R = float(radius)
     if not (np.isfinite(R) and R >= 0.0):
         raise ValueError(f"hub.radius must be a finite number >= 0, got {radius!r}")
+    Phi, Jh, Jn = _joint_kernel(qh, q1, R)
+    H = None
+    if lam is not None:
+        H = (_vec("lam", lam, 6) @ JOINT_HESSIAN_BASIS.reshape(6, 576)).reshape(24, 24)
+    return Phi, Jh, Jn, H
+
+
+_JOINT_JH = np.zeros((6, 12))
+_JOINT_JH[0:3, RI] = _JOINT_JH[0:3, RJ] = -0.5 * I3
+_JOINT_JN = np.zeros((6, 12))
+_JOINT_JN[0:3, R1] = I3
+
+
+def _joint_kernel(qh, q1, R):
+    """(Phi (6,), J_hub, J_node (6, 12)) of the joint, Eq. (30); no validation (hot path)."""
     d = qh[RJ] - qh[RI]
-    rx, ry = q1[RX1], q1[RY1]
-    Phi = np.concatenate([q1[R1] - 0.5 * (qh[RI] + qh[RJ]) - R * qh[U], [rx @ d, ry @ d, rx @ qh[V]]])
-    Jh = np.zeros((6, 12))
-    Jn = np.zeros((6, 12))
-    Jh[0:3, RI] = Jh[0:3, RJ] = -0.5 * I3
+    rx, ry, v = q1[RX1], q1[RY1], qh[V]
+    Phi = np.empty(6)
+    Phi[0:3] = q1[R1] - 0.5 * (qh[RI] + qh[RJ]) - R * qh[U]
+    Phi[3], Phi[4], Phi[5] = rx @ d, ry @ d, rx @ v
+    Jh = _JOINT_JH.copy()
+    Jn = _JOINT_JN.copy()
     Jh[0:3, U] = -R * I3
-    Jn[0:3, R1] = I3
     Jh[3, RI], Jh[3, RJ] = -rx, rx
     Jn[3, RX1] = d
     Jh[4, RI], Jh[4, RJ] = -ry, ry
     Jn[4, RY1] = d
     Jh[5, V] = rx
-    Jn[5, RX1] = qh[V]
-    H = None
-    if lam is not None:
-        lam = _vec("lam", lam, 6)
-        # selection matrices over the 24 joint coordinates [qh, q1]
-        def sel(block):
-            S = np.zeros((3, 24))
-            S[:, 3 * block:3 * block + 3] = I3
-            return S
-        D = sel(1) - sel(0)
-        Vs, RX, RY = sel(3), sel(5), sel(6)
-        H = (lam[3] * (RX.T @ D + D.T @ RX) + lam[4] * (RY.T @ D + D.T @ RY)
-             + lam[5] * (RX.T @ Vs + Vs.T @ RX))
-    return Phi, Jh, Jn, H
+    Jn[5, RX1] = v
+    return Phi, Jh, Jn
+
+
+def _joint_hessian_basis():
+    """H_k = d(Phi_q^T e_k)/d[qh, q1] (6, 24, 24) of the joint: constant (rows 0-2 linear, 3-5 bilinear)."""
+    def sel(block):
+        S = np.zeros((3, 24))
+        S[:, 3 * block:3 * block + 3] = I3
+        return S
+    D = sel(1) - sel(0)
+    Vs, RX, RY = sel(3), sel(5), sel(6)
+    H = np.zeros((6, 24, 24))
+    H[3] = RX.T @ D + D.T @ RX
+    H[4] = RY.T @ D + D.T @ RY
+    H[5] = RX.T @ Vs + Vs.T @ RX
+    return H
 
 
 def section_clamp_constraints(qh, q1, lam=None):
@@ -229,21 +256,37 @@ def section_clamp_constraints(qh, q1, lam=None):
     """
     qh = _vec("qh", qh, 12)
     q1 = _vec("q1", q1, 12)
+    Phi, Jh, Jn = _section_clamp_kernel(qh, q1)
+    H = None
+    if lam is not None:
+        H = (_vec("lam", lam, 2) @ SECTION_CLAMP_HESSIAN_BASIS.reshape(2, 576)).reshape(24, 24)
+    return Phi, Jh, Jn, H
+
+
+def _section_clamp_kernel(qh, q1):
+    """(Phi (2,), J_hub, J_node (2, 12)) of section_clamp_constraints; no validation (hot path)."""
     u = qh[U]
     Phi = np.array([q1[RY1] @ u, q1[RZ1] @ u])
     Jh = np.zeros((2, 12))
     Jn = np.zeros((2, 12))
     Jh[0, U], Jn[0, RY1] = q1[RY1], u
     Jh[1, U], Jn[1, RZ1] = q1[RZ1], u
-    H = None
-    if lam is not None:
-        lam = _vec("lam", lam, 2)
-        H = np.zeros((24, 24))
-        for k, blk in ((0, RY1), (1, RZ1)):
-            rows = slice(12 + blk.start, 12 + blk.stop)
-            H[U, rows] += lam[k] * I3
-            H[rows, U] += lam[k] * I3
-    return Phi, Jh, Jn, H
+    return Phi, Jh, Jn
+
+
+def _section_clamp_hessian_basis():
+    """H_k = d(Phi_q^T e_k)/d[qh, q1] (2, 24, 24) of the section clamp (bilinear in u and r_y1, r_z1)."""
+    H = np.zeros((2, 24, 24))
+    for k, blk in ((0, RY1), (1, RZ1)):
+        rows = slice(12 + blk.start, 12 + blk.stop)
+        H[k, U, rows] += I3
+        H[k, rows, U] += I3
+    return H
+
+
+RIGID_BODY_HESSIAN_BASIS = _rigid_body_hessian_basis()          # (6, 12, 12), H = lam @ basis
+JOINT_HESSIAN_BASIS = _joint_hessian_basis()                    # (6, 24, 24) over [qh, q1]
+SECTION_CLAMP_HESSIAN_BASIS = _section_clamp_hessian_basis()    # (2, 24, 24) over [qh, q1]
 
 
 def section_clamp_velocity_terms(qh_dot, q1_dot):
@@ -293,9 +336,14 @@ def hub_frame(qh, height):
     height : float
         Hub height L-bar [m].
     """
-    qh = _vec("qh", qh, 12)
-    L = _check_positive("hub.height", height)
-    return np.column_stack([qh[U], qh[V], (qh[RJ] - qh[RI]) / L])
+    return _hub_frame_kernel(_vec("qh", qh, 12), _check_positive("hub.height", height))
+
+
+def _hub_frame_kernel(qh, L):
+    """hub_frame without validation (hot path: outputs, the integrator's turned matrix reuse)."""
+    A = np.empty((3, 3))
+    A[:, 0], A[:, 1], A[:, 2] = qh[U], qh[V], (qh[RJ] - qh[RI]) / L
+    return A
 
 
 def attitude_angle(qh, height):
@@ -313,10 +361,13 @@ def attitude_angle(qh, height):
     height : float
         Hub height L-bar [m].
     """
-    zb = hub_frame(qh, height)[:, 2]
-    unsigned = float(np.arctan2(np.hypot(zb[0], zb[1]), zb[2]))
-    planar = float(np.arctan2(-zb[0], zb[2]))
-    return unsigned, planar
+    return _attitude_kernel(hub_frame(qh, height)[:, 2])
+
+
+def _attitude_kernel(zb):
+    """attitude_angle from the hub axis z-bar (3,), without validation."""
+    x, y, z = float(zb[0]), float(zb[1]), float(zb[2])
+    return math.atan2(math.hypot(x, y), z), math.atan2(-x, z)
 
 
 def torque_generalized_force(qh, torque, height):
