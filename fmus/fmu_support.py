@@ -166,6 +166,9 @@ CATALOGUE: dict[str, Parameter] = {p.name: p for p in (
     Parameter("solver.time_step", 0.01, "s", "Generalized-alpha time step h"),
     Parameter("solver.spectral_radius", 0.8, "-", "Generalized-alpha spectral radius at infinity rho_inf"),
     Parameter("solver.newton_tolerance", 1.0e-10, "-", "Newton tolerance on the scaled increment"),
+    Parameter("solver.step_tolerance", 1.0e-6, "m",
+              "Local error per structural step (material-point displacement); the step adapts up to "
+              "solver.time_step. 0: fixed steps of solver.time_step"),
     Parameter("solver.max_newton_iterations", 15, "-", "Newton iterations per step before the step is cut"),
     Parameter("solver.thermal_theta", 1.4, "-", "Wilson-theta parameter of the thermal integrator"),
     Parameter("solver.thermal_max_step", 1.0, "s", "Longest thermal sub-step"),

@@ -30,6 +30,7 @@ from typing import Any, Callable, Iterable, Mapping, NamedTuple
 from .errors import InputError, SceneError
 
 COUPLING_SCHEMES = ("jacobi", "gauss-seidel", "iterative")
+INPUT_HOLDS = ("constant", "midpoint")
 HUB_MODES = ("clamped", "free", "spin-driven")
 HEATING_MODES = ("off", "coupled", "one-way", "prescribed")
 SECTION_SHAPES = ("tube", "rectangle")
@@ -91,6 +92,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "communication_step": _K(float, 0.01, _pos, "> 0", "s", "co-simulation macro step"),
         "coupling": _K(str, "gauss-seidel", _choice(COUPLING_SCHEMES), "", "",
                        "coupling scheme: jacobi | gauss-seidel (thermal, then structure) | iterative"),
+        "input_hold": _K(str, "constant", _choice(INPUT_HOLDS), "", "",
+                         "exchanged values over a step: constant (latest value) | midpoint (second order)"),
         "coupling_tolerance": _K(float, 1e-6, _pos, "> 0", "K",
                                  "iterative coupling: stop when the exchanged temperatures change less"),
         "coupling_max_iterations": _K(int, 10, lambda v: v >= 1, ">= 1", "",
@@ -159,6 +162,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "spectral_radius": _K(float, 0.8, _between(0.0, 1.0), "in [0, 1]", "",
                               "generalized-alpha rho_infinity"),
         "newton_tolerance": _K(float, 1e-10, _pos, "> 0", "", "Newton tolerance (scaled increment)"),
+        "step_tolerance": _K(float, 1e-6, _nonneg, ">= 0", "m",
+                             "structural local error per step (adaptive steps <= solver.time_step); 0: fixed"),
         "max_newton_iterations": _K(int, 15, lambda v: v >= 1, ">= 1", "", "Newton iterations at most"),
         "thermal_theta": _K(float, 1.4, lambda v: math.isfinite(v) and v >= 1.0, ">= 1", "", "Wilson theta"),
         "thermal_max_step": _K(float, 1.0, _pos, "> 0", "s", "longest thermal sub-step"),

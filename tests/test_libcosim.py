@@ -158,6 +158,9 @@ def runs(tmp_path_factory):
     return jac, gs, lc
 
 
+INTEGER_OUTPUTS = ("newton_iterations", "structural_steps", "rejected_steps", "shadowed_nodes")
+
+
 def _lc_column(lc: dict, col: str, kind: str = "real") -> np.ndarray:
     """libcosim values of an orchestrator column at t_1..t_N (``role.name`` clash prefixes handled)."""
     role, _, name = col.rpartition(".") if col.startswith(("structural.", "thermal.")) else ("", "", col)
@@ -204,8 +207,8 @@ def test_every_output_matches_orchestrator_jacobi(runs):
 
     Expected: equal up to round-off (module docstring).  Tolerance: Real outputs 1e-9 relative to the
     column's largest magnitude (floor 1: absolute for values below 1, e.g. T1 ~ 0.03 K, rz components);
-    Integer outputs (newton_iterations, shadowed_nodes) identical, since identical arithmetic must take
-    the same Newton path.  The Jacobi vs Gauss-Seidel gap of the temperatures is printed on failure, to
+    Integer outputs (newton_iterations, structural_steps, rejected_steps, shadowed_nodes) identical, since
+    identical arithmetic must take the same Newton path and the same adaptive steps.  The Jacobi vs Gauss-Seidel gap of the temperatures is printed on failure, to
     judge whether a failure is a scheme mismatch."""
     jac, gs, lc = runs
     assert lc["error"] is None, lc["error"]
@@ -215,7 +218,7 @@ def test_every_output_matches_orchestrator_jacobi(runs):
         if col == "time" or col in coupling_cols:
             continue
         name = col.rpartition(".")[2]
-        kind = "integer" if name in ("newton_iterations", "shadowed_nodes") else "real"
+        kind = "integer" if name in INTEGER_OUTPUTS else "real"
         ref = jac[col][1:]
         got = _lc_column(lc, col, kind)
         if kind == "integer":

@@ -56,6 +56,7 @@ STRUCTURAL_PARAMETERS = (
     P("solver.time_step", "time_step"),
     P("solver.spectral_radius", "spectral_radius"),
     P("solver.newton_tolerance", "newton_tolerance"),
+    P("solver.step_tolerance", "step_tolerance"),
     P("solver.max_newton_iterations", "max_newton_iterations"),
     P("boom.root_joint", "root_joint"),
 )
@@ -81,10 +82,16 @@ STRUCTURAL_OUTPUTS = (
     Output("kinetic_energy", "kinetic_energy", "scalar", "J", "Kinetic energy of boom, tip mass and (free) hub"),
     Output("strain_energy", "strain_energy", "scalar", "J", "Elastic strain energy of the boom"),
     Output("constraint_residual", "constraint_residual", "scalar", "1", "Largest |Phi| of the constraints"),
-    Output("newton_iterations", "newton_iterations", "scalar", "-", "Newton iterations in the last step",
-           integer=True),
+    Output("newton_iterations", "newton_iterations", "scalar", "-",
+           "Newton iterations in the last communication step (all sub-steps and attempts)", integer=True),
     Output("hub_spin_rate_rpm", "hub_spin_rate", "scalar", "rpm",
            "Rate of turn of the hub about its own axis (u_dot . v)", scale=60.0 / (2.0 * math.pi)),
+    Output("structural_steps", "structural_steps", "scalar", "-",
+           "Accepted generalized-alpha steps in the last communication step", integer=True),
+    Output("rejected_steps", "rejected_steps", "scalar", "-",
+           "Structural steps rejected (Newton failure or local error) in the last communication step",
+           integer=True),
+    Output("step_size", "step_size", "scalar", "s", "Size of the last accepted structural step"),
 )
 
 

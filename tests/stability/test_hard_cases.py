@@ -8,9 +8,11 @@ solver tolerance (< CONSTRAINT_TOL), (iv) the Newton work per communication step
 Newton bound.  The structural FMU's ``newton_iterations`` output is the *sum* over the sub-steps of one
 communication step, including attempts rejected and retried with a halved step (generalized_alpha.advance).
 A completed run therefore proves that every accepted sub-step converged within solver.max_newton_iterations
-(otherwise the integrator raises); what is asserted on the output is: with H = h and no rejection a step
-needs <= max_newton_iterations, and the mean over the run stays below NEWTON_MEAN_MAX.  Where rejections occur
-(30 rpm) their count is asserted to be a small fraction and reported.
+(otherwise the integrator raises); what is asserted on the outputs (``structural_steps`` and ``rejected_steps``
+count the accepted and rejected sub-steps of a communication step): no step attempt needed more than
+max_newton_iterations, the mean per attempt stays below NEWTON_MEAN_MAX, and rejected attempts (Newton
+failure or, with the adaptive default solver.step_tolerance, a local error above it) are at most
+REJECTED_MAX of all attempts (the 30 rpm case states its own bound).
 
 Cost (CI budget <= 4 min CPU for this file): element counts, steps and spans are chosen per test and stated
 in each docstring; measured wall times on the shared 2-core machine are in the docstrings too.
@@ -39,6 +41,8 @@ SCENES = ROOT / "scenes"
 CONSTRAINT_TOL = 1e-8     # m; the constraints are solved to Newton tolerance, measured <= 7e-13 m here
 MAX_NEWTON = 15           # solver.max_newton_iterations default (orchestrator/scene.py)
 NEWTON_MEAN_MAX = 6.0     # mean Newton iterations per step; quadratic convergence needs 2-4 (measured 2-5)
+REJECTED_MAX = 0.05       # rejected / attempted sub-steps: an error-controlled integrator rejects a few per cent
+                          # while its step adapts (measured <= 1.3 % here); more means it is struggling
 
 # Table-1 tube and radiation data (orchestrator/scene.py defaults) for the closed forms below.
 SIGMA_SB = 5.670374419e-8          # W/(m2 K4)
@@ -61,18 +65,21 @@ def _col(res, name):
     return np.asarray(res[name], dtype=float)
 
 
-def _check_numerics(res, allow_rejections=False):
-    """Common checks (i)-(iv) of the module docstring; returns the fraction of steps with rejections."""
+def _check_numerics(res, rejected_max=REJECTED_MAX):
+    """Common checks (i)-(iv) of the module docstring; returns the fraction of step attempts rejected."""
     assert res.info["status"] == "completed"
     for name in res.keys():
         assert np.all(np.isfinite(_col(res, name))), name
     assert np.max(_col(res, "constraint_residual")) < CONSTRAINT_TOL
     newton = _col(res, "newton_iterations")[1:]
-    assert np.mean(newton) < NEWTON_MEAN_MAX
-    over = float(np.mean(newton > MAX_NEWTON))
-    if not allow_rejections:
-        assert over == 0.0
-    return over
+    rejected = _col(res, "rejected_steps")[1:]
+    attempts = _col(res, "structural_steps")[1:] + rejected
+    assert np.all(attempts >= 1)
+    assert np.sum(newton) / np.sum(attempts) < NEWTON_MEAN_MAX
+    assert np.all(newton <= MAX_NEWTON * attempts)
+    fraction = float(np.sum(rejected) / np.sum(attempts))
+    assert fraction <= rejected_max
+    return fraction
 
 
 def radiative_cooling(T_init, t):
@@ -114,22 +121,41 @@ def test_heated_hard_start_from_0p1m_with_10_elements(heated_hard_start):
     assert np.mean(spin[t >= 39]) == pytest.approx(0.80313 * 3.0, rel=0.03)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: with solver.time_step = run.communication_step = 0.1 s "
-                   "(10x the defaults) the structural FMU fails at t = 16.8 s: generalized-alpha halves the "
-                   "step down to h_min = 9.77e-5 s, 'Newton diverges (contraction 2.41)' -> SimulationError")
+def _ten_times_steps(overrides):
+    res = _run("default.toml", ["run.end_time=45", "solver.time_step=0.1", "run.communication_step=0.1"]
+               + overrides)
+    return res
+
+
 def test_ten_times_larger_steps(heated_hard_start):
-    """scenes/default.toml (heated hard start, 3 rpm, beta = 80 deg) with h = H = 0.1 s, 0-45 s (450 steps).
-    Expected: checks (i)-(iv), and the tip z history agrees with the default-step run (fixture) to 20 % of
-    its peak: generalized-alpha and the Gauss-Seidel coupling are second and first order, and at 0.1 s
-    the slow tip mode (period ~9-10 s after deployment, omega h = 0.07) is resolved; the fast modes of
-    the short early boom are damped by rho_inf = 0.8 in both runs.  Currently FAILS (xfail reason)."""
-    res = _run("default.toml", ["run.end_time=45", "solver.time_step=0.1", "run.communication_step=0.1"])
+    """scenes/default.toml (heated hard start, 3 rpm, beta = 80 deg) with solver.time_step = run.communication_step
+    = 0.1 s (10x the defaults), 0-45 s (450 communication steps); the structural steps adapt below 0.1 s to the
+    default solver.step_tolerance (1e-6 m).  Expected: checks (i)-(iv), and the tip z history agrees with the
+    default-step run (fixture) to 20 % of its peak: the structural steps are error-controlled in both runs, so
+    what differs is the coupling lag of the held temperatures, first order in H (heated cantilever:
+    1.5e-3 of the peak at H = 0.04 s, docs/accuracy.md) and the step cap.  Measured 2026-12-15: passes, ~35 s
+    wall (before the adaptive steps: fixed 0.1 s steps failed, see the next test)."""
+    res = _ten_times_steps([])
     _check_numerics(res)
     fine = heated_hard_start
     t = _col(res, "time")
     z_fine = np.interp(t, _col(fine, "time"), _col(fine, "tip_deflection_z"))
     peak = np.max(np.abs(z_fine))
     assert np.max(np.abs(_col(res, "tip_deflection_z") - z_fine)) < 0.2 * peak
+
+
+@pytest.mark.xfail(strict=True, reason="measured: with fixed structural steps (solver.step_tolerance = 0) of "
+                   "solver.time_step = run.communication_step = 0.1 s the structural FMU fails at t = 16.8 s: "
+                   "generalized-alpha halves the step down to h_min = 9.77e-5 s, 'Newton diverges' -> "
+                   "SimulationError.  Adaptive steps (the default, previous test) pass.")
+def test_ten_times_larger_fixed_steps(heated_hard_start):
+    """As test_ten_times_larger_steps with fixed structural steps of 0.1 s (solver.step_tolerance = 0): the
+    plain scheme at omega h = 41 for the 0.1 m stub's first mode.  Same expectations.  Currently FAILS."""
+    res = _ten_times_steps(["solver.step_tolerance=0"])
+    _check_numerics(res)
+    t = _col(res, "time")
+    z_fine = np.interp(t, _col(heated_hard_start, "time"), _col(heated_hard_start, "tip_deflection_z"))
+    assert np.max(np.abs(_col(res, "tip_deflection_z") - z_fine)) < 0.2 * np.max(np.abs(z_fine))
 
 
 def test_retraction_7p5_to_0p5_gains_vibration_energy():
@@ -168,16 +194,14 @@ def _rigid_spin_reference():
 def test_fast_spin_30rpm_with_deployment():
     """Free hub spinning at 30 rpm (10x section 4) while the boom deploys 0.1 -> 7.5 m (Fig. 5 programme),
     no heat, 10 elements, h = H = 0.01 s, 0-50 s.  ~22 s wall.
-    Expected: checks (i)-(iii); some sub-steps are rejected and retried (newton_iterations up to 31 per
-    step, the sum over attempts): asserted on < 2 % of the steps (measured fraction printed by -s); and the
+    Expected: checks (i)-(iv), rejected sub-step attempts (printed by -s) at most REJECTED_MAX; and the
     spin rate falls by angular-momentum conservation to the rigid-body value of
     test_boom_dynamics.rigid_spin_reference at 30 rpm (its docstring; the reference scales with Omega_0
     apart from the centrifugal stretch, 7e-5): mean over 40-50 s within 1 % (in-plane vibration modulation)."""
     from fmus.structural.assembly import BoomStructure, StructuralConfig
     res = _run("deploy_noheat_0rpm.toml", ["run.end_time=50", "hub.spin_rate_rpm=30"])
-    over = _check_numerics(res, allow_rejections=True)
-    print(f"30 rpm: fraction of steps with newton_iterations > {MAX_NEWTON}: {over:.4f}")
-    assert over < 0.02
+    over = _check_numerics(res)
+    print(f"30 rpm: fraction of step attempts rejected: {over:.4f}")
     omega0 = 30.0 * 2.0 * math.pi / 60.0
     model = BoomStructure(StructuralConfig(hub="free", spin_rate=omega0, thermal_loads=False))
     omega_ref, _ = _rigid_spin_reference()(model, 50.0)
