@@ -23,6 +23,15 @@ Coupling schemes over one communication step [t_n, t_n + H], inputs held constan
   passes.  The converged step solves the implicit (fixed-point) coupling.  Steps that hit the limit are
   counted in run.json and warned about; the last iterate is kept.
 
+Input hold (``run.input_hold``).  ``constant`` (default): each FMU holds the latest value it was given over
+the step, as above; every scheme is then first order in H.  ``midpoint``: the value held is the one at the
+middle of the step, so the exchanged load is integrated to second order (the trapezoidal rule for a
+linear dependence): where the step-end value is already known it is interpolated, (u_n + u_{n+1})/2
+(Gauss-Seidel's temperatures, every iterate of ``iterative``), otherwise extrapolated from the last two
+communication points, u_n + (u_n - u_{n-1})/2 (Jacobi both ways, the first thermal pass).  The first step
+has no history and holds u_0.  Measured on the toy FMUs (tests/test_master.py): second order for all three
+schemes.
+
 Recorded coupling columns (heating on): ``coupling_residual`` [K] = max over exchanged temperatures of
 |T at the step end - T the structure held over the step| (Jacobi: the lag; Gauss-Seidel: 0;
 iterative: the last iterate change, i.e. the convergence measure); ``coupling_residual_rz`` [1] =
@@ -646,6 +655,8 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
         cs, ct = fs.component, (ft.component if heated else None)
         tol, kmax = scene["run.coupling_tolerance"], scene["run.coupling_max_iterations"]
         no_rollback = scheme != "iterative"
+        midpoint = scene["run.input_hold"] == "midpoint"
+        u_t_prev = u_s_prev = T_old = None
         last_json = time.perf_counter()
         perf = time.perf_counter
         t_getset[0] = 0.0                  # count the loop's get/set only
@@ -660,6 +671,10 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                 extra = ()
             elif scheme == "jacobi":
                 u_t, u_s = y_s[idx_s2t], y_t[idx_t2s]
+                if midpoint and n > 0:
+                    u_t = 1.5 * u_t - 0.5 * u_t_prev
+                    u_s = 1.5 * u_s - 0.5 * u_s_prev
+                u_t_prev, u_s_prev = y_s[idx_s2t], y_t[idx_t2s]
                 t_in.set(u_t)
                 s_in.set(u_s)
                 current["role"] = THERMAL
@@ -672,11 +687,14 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                 extra = (res, res_rz, 1)
             elif scheme == "gauss-seidel":
                 u_t = y_s[idx_s2t]
+                if midpoint:
+                    u_t, u_t_prev = (1.5 * u_t - 0.5 * u_t_prev if n > 0 else u_t), u_t
+                    T_old = y_t[idx_t2s]
                 t_in.set(u_t)
                 current["role"] = THERMAL
                 c0 = perf(); t_step_call(ct, t, h, True); t_step[THERMAL] += perf() - c0
                 y_t = get_t()
-                s_in.set(y_t[idx_t2s])
+                s_in.set(0.5 * (T_old + y_t[idx_t2s]) if midpoint else y_t[idx_t2s])
                 current["role"] = STRUCTURAL
                 c0 = perf(); s_step(cs, t, h, True); t_step[STRUCTURAL] += perf() - c0
                 y_s = get_s()
@@ -688,11 +706,15 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                 current["role"] = THERMAL
                 c0 = perf(); st_t = ft.getFMUstate(); t_state[THERMAL] += perf() - c0
                 # pass 1 = Gauss-Seidel
-                t_in.set(y_s[idx_s2t])
+                rz_old, T_old = y_s[idx_s2t], y_t[idx_t2s]
+                u_t = rz_old
+                if midpoint:
+                    u_t, u_t_prev = (1.5 * u_t - 0.5 * u_t_prev if n > 0 else u_t), u_t
+                t_in.set(u_t)
                 c0 = perf(); t_step_call(ct, t, h, False); t_step[THERMAL] += perf() - c0
                 y_t = get_t()
                 T_held = y_t[idx_t2s]
-                s_in.set(T_held)
+                s_in.set(0.5 * (T_old + T_held) if midpoint else T_held)
                 current["role"] = STRUCTURAL
                 c0 = perf(); s_step(cs, t, h, False); t_step[STRUCTURAL] += perf() - c0
                 y_s = get_s()
@@ -701,7 +723,7 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                     # re-step the thermal FMU with the newest rz; stop when its temperatures settle
                     current["role"] = THERMAL
                     c0 = perf(); ft.setFMUstate(st_t); t_state[THERMAL] += perf() - c0
-                    t_in.set(y_s[idx_s2t])
+                    t_in.set(0.5 * (rz_old + y_s[idx_s2t]) if midpoint else y_s[idx_s2t])
                     c0 = perf(); t_step_call(ct, t, h, False); t_step[THERMAL] += perf() - c0
                     y_t = get_t()
                     T_new = y_t[idx_t2s]
@@ -713,7 +735,7 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                         break
                     current["role"] = STRUCTURAL
                     c0 = perf(); fs.setFMUstate(st_s); t_state[STRUCTURAL] += perf() - c0
-                    s_in.set(T_new)
+                    s_in.set(0.5 * (T_old + T_new) if midpoint else T_new)
                     c0 = perf(); s_step(cs, t, h, False); t_step[STRUCTURAL] += perf() - c0
                     y_s = get_s()
                     T_held = T_new

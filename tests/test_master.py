@@ -353,6 +353,37 @@ def test_schemes_are_first_order_against_the_monolithic_ode(tmp_path, toys):
         assert abs(slope - 1.0) < 0.1, (scheme, errors, slope)
 
 
+def test_midpoint_input_hold_makes_every_scheme_second_order(tmp_path, toys):
+    """run.input_hold = "midpoint" (orchestrator/master.py docstring): each FMU holds the value at the middle
+    of the step (interpolated where the step-end value is known, else extrapolated from the last two
+    communication points), so the exchanged loads are integrated by the trapezoidal / midpoint rule.
+    Against the exact monolithic solution expm(M t) z0 (as in the first-order test above), the error for
+    H = 0.1, 0.05, 0.025 over [0, 1] s has a fitted log-log slope within 0.2 of 2 for every scheme (the first
+    step holds u_0: its O(H^2) local error does not lower the global order; measured 1.94, 1.94, 2.00), and at
+    H = 0.025 it is below a fifth of the constant hold's error (measured 0.11, 0.09, 0.013).  Jacobi and
+    Gauss-Seidel give the same maximum: it is the thermal error of the early steps, where both hold the same
+    extrapolated rz."""
+    from scipy.linalg import expm
+    M = np.array([[-1.0, 0.5], [0.8, -2.0]])
+    Hs = [0.1, 0.05, 0.025]
+
+    def error(scheme, H, hold):
+        sc = toy_scene(tmp_path, toys["s"], toys["t"], coupling=scheme, step=H,
+                       name=f"m{scheme}{H}{hold}").with_overrides(["run.coupling_tolerance=1e-13",
+                                                                    f"run.input_hold={hold}"])
+        res = master.run(sc)
+        exact = np.array([expm(M * t) @ np.array([X0[2], 0.0]) for t in res.time])
+        return max(np.max(np.abs(res["rz[3,3]"] - exact[:, 0])), np.max(np.abs(res["T1[3]"] - exact[:, 1])))
+
+    for scheme in ("jacobi", "gauss-seidel", "iterative"):
+        errors = [error(scheme, H, "midpoint") for H in Hs]
+        slope = np.polyfit(np.log(Hs), np.log(errors), 1)[0]
+        assert abs(slope - 2.0) < 0.2, (scheme, errors, slope)
+        ratio = errors[-1] / error(scheme, Hs[-1], "constant")
+        print(f"{scheme}: midpoint errors {errors}, slope {slope:.2f}, ratio to constant at H = 0.025: {ratio:.3f}")
+        assert ratio < 0.2, scheme
+
+
 def test_iterative_nonconvergence_is_counted_and_warned(tmp_path, toys):
     """coupling_max_iterations = 2 with tol = 1e-14 K: the replica predicts which steps stop at the limit
     with a residual >= tol; run.json must count exactly those, the CSV records the residuals, and a
