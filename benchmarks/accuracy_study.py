@@ -34,19 +34,28 @@ from orchestrator import study as st      # noqa: E402
 from orchestrator import sweep as sw      # noqa: E402
 from orchestrator.scene import load_scene  # noqa: E402
 
-VARIES = [("solver.time_step", [0.01, 0.005, 0.0025]),
+VARIES = [("solver.step_tolerance", [0.0, 1e-5, 1e-6, 1e-7, 1e-8]),
+          ("solver.time_step", [0.01, 0.005, 0.0025]),
           ("run.communication_step", [0.04, 0.02, 0.01]),
           ("boom.elements", [4, 6, 10]),
           ("run.coupling", ["jacobi", "gauss-seidel", "iterative"]),
-          ("solver.spectral_radius", [0.6, 0.8, 1.0])]
+          ("run.input_hold", ["constant", "midpoint"]),
+          ("solver.spectral_radius", [0.6, 0.8, 0.9])]
+# rho_inf = 0.8 in the reference, not 1: with adaptive steps rho_inf = 1 leaves the stiff cross-section modes
+# undamped and the error control then holds the step at ~1e-4 s for the whole run (measured: 56 000 steps
+# for the first 10 s of the deployment at 1e-6 m against 4 000 with 0.8); the spectral-radius line shows
+# what the damping changes.
+REFERENCE = [("solver.spectral_radius", 0.8)]
 CASES = [("heated_cantilever", "Fig. 4 heated cantilever (clamped, beta = 80 deg)", ["run.end_time=30"]),
          ("default", "Fig. 7(b) deployment (free hub, 3 rpm, beta = 80 deg)", ["run.end_time=40"])]
 GROWTH_WINDOW = ["run.end_time=150"]
 GROWTH_POINTS = [("run.coupling", "jacobi"), ("run.coupling", "gauss-seidel"), ("run.coupling", "iterative"),
-                 ("solver.spectral_radius", 0.6), ("solver.spectral_radius", 1.0)]
+                 ("solver.spectral_radius", 0.6), ("solver.spectral_radius", 1.0),
+                 ("solver.step_tolerance", 0.0), ("solver.step_tolerance", 1e-8)]
 RECOMMEND_TOL = 1e-2      # a setting is "good enough" when its max tip error is below 1 % of the peak
-DEFAULTS = {"solver.time_step": 0.01, "run.communication_step": 0.01, "boom.elements": 10,
-            "run.coupling": "gauss-seidel", "solver.spectral_radius": 0.8}
+DEFAULTS = {"solver.step_tolerance": 1e-6, "solver.time_step": 0.01, "run.communication_step": 0.01,
+            "boom.elements": 10, "run.coupling": "gauss-seidel", "run.input_hold": "constant",
+            "solver.spectral_radius": 0.8}
 
 
 def _g(v, fmt="{:.3g}"):
@@ -78,12 +87,14 @@ def section(rows, title, case):
     ref = rows[0]
     lines = [f"### {title}", "", f"Reference run: `{ref['value']}`, wall time {_g(ref['wall_time'])} s.  "
              f"Base scene `scenes/{case}.toml` with {', '.join(f'`{o}`' for o in dict(CASES_BY_NAME)[case])}.", "",
-             "| setting | value | wall [s] | err tip z [-] | err tip y [-] | err hub att. [deg] | err T1 tip [K] |",
-             "|---|---|---|---|---|---|---|"]
+             "| setting | value | wall [s] | err tip z [-] | err tip z amplitude [-] | err tip y [-] | "
+             "err hub att. [deg] | err T1 tip [K] |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows[1:]:
         mark = " (default)" if DEFAULTS.get(r["key"]) == r["value"] else ""
         lines.append(f"| {r['key']} | {_g(r['value'])}{mark} | {_g(r['wall_time'])} | {_g(r['err_tip_z'])} | "
-                     f"{_g(r['err_tip_y'])} | {_g(r['err_hub_attitude'])} | {_g(r['err_T1_tip'])} |")
+                     f"{_g(r['err_tip_z_envelope'])} | {_g(r['err_tip_y'])} | {_g(r['err_hub_attitude'])} | "
+                     f"{_g(r['err_T1_tip'])} |")
     lines.append("")
     # which error dominates at the defaults (each default value against the reference, others at reference)
     at_default = [(r["key"], _tip(r)) for r in rows[1:] if DEFAULTS.get(r["key"]) == r["value"]]
@@ -112,6 +123,13 @@ def section(rows, title, case):
             rec.append(f"{key} = {_g(ref['value'].split(key + '=')[1].split(',')[0])} (reference; no coarser value "
                        f"reaches {RECOMMEND_TOL:g})")
     lines.append(f"Cheapest value per setting with tip error < {RECOMMEND_TOL:g}: " + "; ".join(rec) + ".")
+    amp = []
+    for key, values in VARIES:
+        ok = [r for r in rows[1:] if r["key"] == key and math.isfinite(r["err_tip_z_envelope"])
+              and r["err_tip_z_envelope"] < RECOMMEND_TOL]
+        amp.append(f"{key} = {_g(min(ok, key=lambda r: r['wall_time'])['value'])}" if ok else
+                   f"{key}: none coarser than the reference")
+    lines.append(f"Cheapest value per setting with tip-z amplitude error < {RECOMMEND_TOL:g}: " + "; ".join(amp) + ".")
     lines.append("")
     return lines
 
@@ -191,7 +209,7 @@ def main(argv=None) -> int:
     for case, title, overrides in CASES:
         scene = load_scene(REPO / "scenes" / f"{case}.toml", overrides)
         d = out / case
-        rows = st.study(scene, VARIES, d, jobs=args.jobs, log=log)
+        rows = st.study(scene, VARIES, d, reference=REFERENCE, jobs=args.jobs, log=log)
         shutil.copy(d / "study.png", figs / f"accuracy_{case}.png")
         doc += section(rows, title, case)
         doc += [f"![work-precision {case}](figures/accuracy_{case}.png)", ""]

@@ -14,6 +14,11 @@ Usage::
     /tmp/venv/bin/python benchmarks/bench_performance.py --elements 5,10,20,40 --elements-end-time 5
     /tmp/venv/bin/python benchmarks/bench_performance.py --durations 5,10,20
     /tmp/venv/bin/python benchmarks/bench_performance.py --elements 80 --elements-end-time 2
+    /tmp/venv/bin/python benchmarks/bench_performance.py --headline --set solver.step_tolerance=0   # fixed steps
+
+``--set KEY=V`` (repeatable) passes scene overrides to every run.  The structural sub-steps of a run (the sum
+of the ``structural_steps`` output: with the adaptive default they are more than the communication steps
+while the short boom rings) are reported with the cost per sub-step.
 
 Prints markdown tables. Asserts nothing about timing (shared, noisy machines: compare ratios
 within one run).
@@ -33,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 SCENE = "scenes/default.toml"
 # Short warm-up run that triggers (and absorbs) the FMU build for a new element count.
 WARMUP_END_TIME = 0.05          # s
@@ -42,6 +48,19 @@ ELEMENTS_END_TIME = 5.0         # s
 HEADLINE_END_TIME = 100.0       # s, Fig. 7(b)
 HEADLINE_TARGET = 10.0          # s wall, issue target
 OVERHEAD_TARGET = 0.10          # fraction of loop time, issue target
+
+
+EXTRA_SETTINGS: list[str] = []     # --set KEY=V, for every run
+
+
+def _structural_steps(out: Path) -> float:
+    """Sum of the structural_steps output over the run (NaN if the column is absent)."""
+    from orchestrator.results import Results
+    res = Results.load(out)
+    for name in res.columns:
+        if name.rpartition(".")[2] == "structural_steps":
+            return float(np.sum(np.asarray(res[name], dtype=float)[1:]))
+    return float("nan")
 
 
 def run_scene(end_time: float, elements: int, out: Path) -> dict:
@@ -66,6 +85,8 @@ def run_scene(end_time: float, elements: int, out: Path) -> dict:
     cmd = [sys.executable, "-m", "orchestrator", "run", SCENE,
            "--set", f"run.end_time={end_time}", "--set", f"boom.elements={elements}",
            "--out", str(out), "--quiet"]
+    for kv in EXTRA_SETTINGS:
+        cmd += ["--set", kv]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     # wait4 gives the rusage of this child alone (RUSAGE_CHILDREN would be the max over all).
@@ -86,7 +107,8 @@ def run_scene(end_time: float, elements: int, out: Path) -> dict:
                 get_set=w.get("fmi_get_set", float("nan")), overhead=w["master_overhead"],
                 overhead_fraction=w["master_overhead_fraction"],
                 maxrss_mib=ru.ru_maxrss / 1024.0, steps=d["steps"]["done"],
-                newton_total=d.get("newton", {}).get("total", float("nan")))
+                newton_total=d.get("newton", {}).get("total", float("nan")),
+                sub_steps=_structural_steps(out))
 
 
 def warm_up(elements: int, tmp: Path) -> float:
@@ -125,7 +147,9 @@ def headline(tmp: Path) -> None:
           f"(x{r['loop'] / HEADLINE_TARGET:.2f}).  master overhead {100 * r['overhead_fraction']:.1f} %"
           f" of loop, FMI get/set + master {100 * fmi_master:.1f} % (target < "
           f"{100 * OVERHEAD_TARGET:.0f} %).  steps {r['steps']}, Newton iterations "
-          f"{r['newton_total']}, structural per step {1e3 * r['structural'] / r['steps']:.2f} ms.")
+          f"{r['newton_total']}, structural per communication step {1e3 * r['structural'] / r['steps']:.2f} ms; "
+          f"structural sub-steps {r['sub_steps']:.0f}, {1e3 * r['structural'] / r['sub_steps']:.2f} ms each, "
+          f"{r['newton_total'] / r['sub_steps']:.2f} Newton iterations each.")
 
 
 def elements_sweep(counts, end_time: float, tmp: Path) -> None:
@@ -136,13 +160,15 @@ def elements_sweep(counts, end_time: float, tmp: Path) -> None:
         rows.append((n, wu, r))
     print(f"\n### Cost against element count (default scene, 0-{end_time:g} s)\n")
     print("| n | warm-up child wall [s] | loop [s] | loop per sim. s [s/s] | loop per sim. s per "
-          "element [s/s] | structural [s] | thermal [s] | FMI get/set [s] | master overhead | "
-          "Newton it. per step | peak RSS [MiB] |\n|---|---|---|---|---|---|---|---|---|---|---|")
+          "element [s/s] | structural [s] | sub-steps | structural per sub-step [ms] | thermal [s] | "
+          "FMI get/set [s] | master overhead | Newton it. per sub-step | peak RSS [MiB] |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n, wu, r in rows:
         per_s = r["loop"] / end_time
         print(f"| {n} | {wu:.1f} | {r['loop']:.2f} | {per_s:.3f} | {per_s / n:.4f} | "
-              f"{r['structural']:.2f} | {r['thermal']:.3f} | {r['get_set']:.3f} | "
-              f"{100 * r['overhead_fraction']:.1f} % | {r['newton_total'] / r['steps']:.2f} | "
+              f"{r['structural']:.2f} | {r['sub_steps']:.0f} | {1e3 * r['structural'] / r['sub_steps']:.3f} | "
+              f"{r['thermal']:.3f} | {r['get_set']:.3f} | "
+              f"{100 * r['overhead_fraction']:.1f} % | {r['newton_total'] / r['sub_steps']:.2f} | "
               f"{r['maxrss_mib']:.0f} |")
     if len(rows) >= 2:
         ns = [n for n, _, _ in rows]
@@ -159,12 +185,14 @@ def durations_sweep(durations, tmp: Path, elements: int = 10) -> None:
     warm_up(elements, tmp)
     rows = [(T, run_scene(T, elements, tmp / f"dur_{T:g}")) for T in durations]
     print(f"\n### Cost against simulated time (default scene, {elements} elements)\n")
-    print("| end time [s] | child wall [s] | loop [s] | loop per sim. s [s/s] | structural [s] | "
-          "thermal [s] | master overhead | Newton it. per step | peak RSS [MiB] |\n|---|---|---|---|---|---|---|---|---|")
+    print("| end time [s] | child wall [s] | loop [s] | loop per sim. s [s/s] | structural [s] | sub-steps | "
+          "thermal [s] | master overhead | Newton it. per sub-step | peak RSS [MiB] |\n"
+          "|---|---|---|---|---|---|---|---|---|---|")
     for T, r in rows:
         print(f"| {T:g} | {r['child_wall']:.2f} | {r['loop']:.2f} | {r['loop'] / T:.3f} | "
-              f"{r['structural']:.2f} | {r['thermal']:.3f} | {100 * r['overhead_fraction']:.1f} % | "
-              f"{r['newton_total'] / r['steps']:.2f} | {r['maxrss_mib']:.0f} |")
+              f"{r['structural']:.2f} | {r['sub_steps']:.0f} | {r['thermal']:.3f} | "
+              f"{100 * r['overhead_fraction']:.1f} % | "
+              f"{r['newton_total'] / r['sub_steps']:.2f} | {r['maxrss_mib']:.0f} |")
     if len(rows) >= 2:
         print(f"\nslope of log loop vs log end_time: {loglog_slope([T for T, _ in rows], [r['loop'] for _, r in rows]):.2f}")
 
@@ -180,10 +208,13 @@ def main(argv=None) -> None:
     p.add_argument("--elements-end-time", type=float, default=ELEMENTS_END_TIME, metavar="T",
                    help=f"simulated time of the element sweep [s] (default {ELEMENTS_END_TIME:g})")
     p.add_argument("--durations", metavar="T,T,...", help="end times at 10 elements, e.g. 5,10,20,40")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=V", help="scene override for every run")
     args = p.parse_args(argv)
+    EXTRA_SETTINGS[:] = args.set
     if not (args.headline or args.elements or args.durations):
         p.error("give at least one of --headline, --elements, --durations")
-    print(f"nproc {os.cpu_count()}; load average {os.getloadavg()}; {time.strftime('%Y-%m-%d %H:%M')}")
+    print(f"nproc {os.cpu_count()}; load average {os.getloadavg()}; {time.strftime('%Y-%m-%d %H:%M')}; "
+          f"overrides {args.set or 'none'}")
     with tempfile.TemporaryDirectory(prefix="boomsim_perf_") as d:
         tmp = Path(d)
         if args.headline:

@@ -13,6 +13,11 @@ the reference time grid (over the common time span):
 - ``err_tip_z`` / ``err_tip_y`` [1]: max |tip_deflection(t) - reference(t)| / max |reference tip deflection|
   (NaN when the reference peak is below `TIP_PEAK_FLOOR`: a deflection that stays zero has no relative
   error; the absolute ``abs_tip_*`` [m] are written too);
+- ``err_tip_z_envelope`` [1]: the same for the *amplitude* of tip z: the peak |tip z| in each window of
+  `ENVELOPE_WINDOW` seconds, run against reference, max difference / reference peak.  It separates amplitude
+  from phase: while the boom deploys from 0.1 m its first mode sweeps from ~65 Hz to ~0.1 Hz, so a phase
+  error of the early fast ringing (hundreds of radians accumulated) makes ``err_tip_z`` large even when the
+  vibration amplitude -- what a plot of the run shows -- is right;
 - ``err_hub_attitude`` [deg]: max |hub_attitude_angle - reference|;
 - ``err_T1_tip`` [K]: max |T1 at the tip node - reference| (node n+1 of each run's own mesh: element
   counts differ, so only tip quantities are compared).
@@ -43,18 +48,23 @@ FINEST: dict[str, Any] = {
     "run.output_step": "min",
     "boom.elements": "max",
     "run.coupling": ("iterative", "gauss-seidel", "jacobi"),
+    "run.input_hold": ("midpoint", "constant"),     # midpoint: second order in the communication step
     "solver.spectral_radius": "max",           # rho_inf = 1: no numerical dissipation
     "run.coupling_tolerance": "min",
     "run.coupling_max_iterations": "max",
     "solver.newton_tolerance": "min",
+    "solver.step_tolerance": "min>0",          # 0 means fixed steps, the coarsest choice
     "solver.max_newton_iterations": "max",
     "solver.thermal_max_step": "min",
     "solver.thermal_tolerance": "min",
     "solver.thermal_theta": "min",             # theta = 1: trapezoidal, second order
 }
 TIP_PEAK_FLOOR = 1e-9      # m: a reference tip peak below this is "no deflection" (relative error NaN)
+ENVELOPE_WINDOW = 1.0      # s: window of the amplitude measure err_tip_z_envelope
 STUDY_FIELDS = ("key", "value", "reference", "wall_time", "err_tip_z", "err_tip_y", "abs_tip_z", "abs_tip_y",
-                "err_hub_attitude", "err_T1_tip", "growth_rate", "status", "run")
+                "err_hub_attitude", "err_T1_tip", "growth_rate", "status", "run", "err_tip_z_envelope")
+ERROR_FIELDS = ("err_tip_z", "err_tip_y", "abs_tip_z", "abs_tip_y", "err_hub_attitude", "err_T1_tip",
+                "err_tip_z_envelope")
 
 
 def finest_value(key: str, values: Sequence[Any]) -> Any:
@@ -70,6 +80,9 @@ def finest_value(key: str, values: Sequence[Any]) -> Any:
         raise InputError(f"--vary {key}: no finest value is known for this key; give --reference {key}=V")
     if rule == "min":
         return min(values)
+    if rule == "min>0":
+        positive = [v for v in values if v > 0]
+        return min(positive) if positive else max(values)
     if rule == "max":
         return max(values)
     ranked = [v for v in rule if v in values]
@@ -135,6 +148,31 @@ def _max_abs_diff(t_ref, x_ref, t, x) -> float:
     return float(np.max(np.abs(_interp(t_ref[span], t, x) - x_ref[span])))
 
 
+def _window_peaks(t, x, t0, window):
+    """Peak |x| in each window [t0 + k window, t0 + (k + 1) window) that holds samples (NaN where none)."""
+    k = np.floor((t - t0) / window).astype(int)
+    n = int(k.max()) + 1 if len(k) else 0
+    peaks = np.full(n, np.nan)
+    ok = k >= 0
+    if n:
+        np.fmax.at(peaks, k[ok], np.abs(x[ok]))
+    return peaks
+
+
+def _envelope_diff(t_ref, x_ref, t, x, window=ENVELOPE_WINDOW) -> float:
+    """Max over windows of |peak |x| of the run - peak |x| of the reference| (common time span only)."""
+    if x_ref is None or x is None or len(t) == 0 or len(t_ref) == 0:
+        return float("nan")
+    t0, t1 = max(t_ref[0], t[0]), min(t_ref[-1], t[-1])
+    sr, s = (t_ref >= t0) & (t_ref <= t1), (t >= t0) & (t <= t1)
+    pr = _window_peaks(t_ref[sr], x_ref[sr], t0, window)
+    pp = _window_peaks(t[s], x[s], t0, window)
+    m = min(len(pr), len(pp))
+    d = np.abs(pr[:m] - pp[:m])
+    d = d[np.isfinite(d)]
+    return float(np.max(d)) if len(d) else float("nan")
+
+
 def _tip_T1_name(res) -> str | None:
     """``T1[n+1]``: the largest node index among the T1 columns."""
     nodes = []
@@ -153,8 +191,8 @@ def compare(run, ref) -> dict[str, float]:
     Returns
     -------
     dict
-        ``err_tip_z``, ``err_tip_y`` [1], ``abs_tip_z``, ``abs_tip_y`` [m], ``err_hub_attitude`` [deg],
-        ``err_T1_tip`` [K]; see the module docstring.  A quantity missing from either run is NaN.
+        ``err_tip_z``, ``err_tip_y``, ``err_tip_z_envelope`` [1], ``abs_tip_z``, ``abs_tip_y`` [m],
+        ``err_hub_attitude`` [deg], ``err_T1_tip`` [K]; see the module docstring.  A quantity missing from either run is NaN.
     """
     def col(res, name):
         try:
@@ -171,6 +209,9 @@ def compare(run, ref) -> dict[str, float]:
         peak = float(np.max(np.abs(xr))) if xr is not None and len(xr) else float("nan")
         out[f"abs_tip_{axis}"] = diff
         out[f"err_tip_{axis}"] = diff / peak if peak > TIP_PEAK_FLOOR else float("nan")
+        if axis == "z":
+            env = _envelope_diff(t_ref, xr, t, x)
+            out["err_tip_z_envelope"] = env / peak if peak > TIP_PEAK_FLOOR else float("nan")
     out["err_hub_attitude"] = _max_abs_diff(t_ref, col(ref, "hub_attitude_angle"), t, col(run, "hub_attitude_angle"))
     n_ref, n_run = _tip_T1_name(ref), _tip_T1_name(run)
     out["err_T1_tip"] = (_max_abs_diff(t_ref, col(ref, n_ref), t, col(run, n_run))
@@ -188,13 +229,14 @@ def _fmt(v) -> str:
 
 def write_markdown(path: Path, rows: Sequence[dict], title: str) -> None:
     """``study.md``: one table, rows grouped by varied key, the reference first."""
-    head = ["setting", "value", "wall [s]", "err tip z [-]", "err tip y [-]", "err hub att. [deg]",
-            "err T1 tip [K]", "growth [1/s]", "status"]
+    head = ["setting", "value", "wall [s]", "err tip z [-]", "err tip z amplitude [-]", "err tip y [-]",
+            "err hub att. [deg]", "err T1 tip [K]", "growth [1/s]", "status"]
     lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         lines.append("| " + " | ".join([
             "**reference**" if r["reference"] else r["key"], _fmt(r["value"]), _fmt(r["wall_time"]),
-            _fmt(r["err_tip_z"]), _fmt(r["err_tip_y"]), _fmt(r["err_hub_attitude"]), _fmt(r["err_T1_tip"]),
+            _fmt(r["err_tip_z"]), _fmt(r["err_tip_z_envelope"]), _fmt(r["err_tip_y"]),
+            _fmt(r["err_hub_attitude"]), _fmt(r["err_T1_tip"]),
             _fmt(r["growth_rate"]), r["status"]]) + " |")
     lines.append("")
     path.write_text("\n".join(lines), encoding="utf-8")
@@ -298,7 +340,7 @@ def study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]], out_dir: st
         row["wall_time"] = float(loop) if loop else summ.get("wall_time", nan)
         row["growth_rate"] = summ.get("growth_rate", nan)
         errs = compare(res, ref_res) if (res is not None and ref_res is not None and pr.status == "completed") else {}
-        for f in ("err_tip_z", "err_tip_y", "abs_tip_z", "abs_tip_y", "err_hub_attitude", "err_T1_tip"):
+        for f in ERROR_FIELDS:
             row[f] = errs.get(f, nan)
         rows.append(row)
     _sweep.write_csv(out / "study.csv", STUDY_FIELDS, ([r[f] for f in STUDY_FIELDS] for r in rows))

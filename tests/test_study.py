@@ -82,6 +82,25 @@ def test_compare_known_data():
     assert same["err_tip_z"] == 0.0 and same["err_hub_attitude"] == 0.0 and same["err_T1_tip"] == 0.0
 
 
+def test_envelope_error_separates_amplitude_from_phase():
+    """A chirp z = a(t) sin(phi(t)) sampled every 1 ms over 0-4 s, the run with a phase shifted by pi (so the
+    pointwise error is ~2 a) and the same amplitude a(t) = 1 + t: err_tip_z ~ 2 a_max / a_max = 2 while the
+    amplitude measure (peaks of 1 s windows, ENVELOPE_WINDOW) is ~0; with 10 % more amplitude instead, the
+    amplitude measure is 0.1 a_max / a_max = 0.1.  The window peaks of a 20-40 Hz oscillation sampled at 1 ms
+    miss the true peak by at most 1 - cos(pi f dt) < 0.8 %: tolerances 0.01 and 0.02."""
+    t = np.arange(0.0, 4.0 + 1e-12, 1e-3)
+    phi = 2 * np.pi * (40.0 * t - 2.5 * t**2)
+    a = 1.0 + t
+    cols = ["time", "tip_deflection_z", "tip_deflection_y"]
+    ref = Results(cols, np.column_stack([t, a * np.sin(phi), 0 * t]))
+    shifted = Results(cols, np.column_stack([t, a * np.sin(phi + np.pi), 0 * t]))
+    bigger = Results(cols, np.column_stack([t, 1.1 * a * np.sin(phi), 0 * t]))
+    e = study.compare(shifted, ref)
+    assert e["err_tip_z"] == pytest.approx(2.0, abs=0.02)
+    assert e["err_tip_z_envelope"] == pytest.approx(0.0, abs=0.01)
+    assert study.compare(bigger, ref)["err_tip_z_envelope"] == pytest.approx(0.1, abs=0.01)
+
+
 def test_compare_without_temperatures_is_nan():
     """Heating off (no T1 columns) or no hub column: those measures are NaN, the others still computed."""
     t = np.linspace(0.0, 1.0, 3)
