@@ -136,52 +136,59 @@ def section(rows, title, case):
 
 CASES_BY_NAME = [(c, o) for c, _, o in CASES]
 
-# Written by hand from the run of 2026-12-14 (2 shared cores); the tables above it are regenerated.
-FINDINGS = """## Findings (hand-written from the 2026-12-14 run; the tables are regenerated, this text is not)
+# Written by hand from the run of 2026-12-15 (2 shared cores); the tables above it are regenerated.
+FINDINGS = """## Findings (hand-written from the 2026-12-15 run; the tables are regenerated, this text is not)
+
+Since 2026-12-15 the structural steps are error-controlled (`solver.step_tolerance`, default 1e-6 m, steps up
+to `solver.time_step`), and both studies use a reference at 1e-8 m with steps capped at 0.0025 s, iterative
+coupling with the midpoint hold and rho_inf = 0.8 (rho_inf = 1 with adaptive steps keeps the undamped
+cross-section modes alive and the steps near 1e-4 s; the spectral-radius line shows what damping changes).
 
 **Fig. 4 heated cantilever (30 s).**  The mesh dominates by far: 4 and 6 elements differ from 10 by 9 % and
-4 % of the tip-z peak (T1 at the tip by 0.014 and 0.002 K).  Everything else is below 0.2 %: the
-communication step (coupling lag of the held inputs) gives 1.5e-3 at H = 0.04 s and 5e-4 at 0.02 s, first
-order in H (ratio 3.0 = (1 - 1/4)/(1/2 - 1/4) for p = 1 against the H = 0.01 reference); Jacobi costs 1e-3
-against iterative, Gauss-Seidel 2e-5 (so at H = 0.01 s iterating buys nothing visible); the structural step
-gives 3.9e-4 (h = 0.01) and 1.3e-4 (h = 0.005) against h = 0.0025, a ratio of 3.0, i.e. the error behaves as
-first order in h here, not the second order of generalized-alpha alone (not resolved: the thermal load is
-held over each communication step, which fixes H, so the h line should not see it; worth a look).
-The spectral radius changes the tip by 1e-7 (0.8) and 5e-7 (0.6): numerical damping is irrelevant for the
-10.5 s bending mode at h = 0.0025 s.  Extra digits: in time step or communication step each costs roughly
-the inverse of the error ratio (first order: ~10x wall time per digit); in the mesh it is what the
-element count costs (10 elements is not converged: 6 -> 10 still changes the tip by 4 %).
-Hub attitude errors are 0 (clamped hub) and tip y is 0 (in-plane bending), so those columns are empty.
+4 % of the tip-z peak (T1 at the tip by 0.014 and 0.002 K).  Everything else is below 1e-3: the held
+exchange (`run.input_hold = constant`, the default and what every FMI master does) costs 5.1e-4 against the
+midpoint hold at H = 0.01 s, while the midpoint hold at H = 0.04 s is at 3.0e-5 -- on this case the second-
+order exchange allows 4x the communication step at a tenth of the coupling error; Gauss-Seidel vs iterative
+5e-8, Jacobi 2e-6; the time-step cap 0.01/0.005 s against 0.0025 s 1.3e-4 (both runs settle at the same
+error-limited steps below 0.005 s, hence equal); rho_inf 0.6/0.9 change the tip by 4e-7/1e-7; the step
+tolerance does not bind at all for this fixed-length boom (1e-5 ... 1e-8 identical with the 0.0025 s cap).
 
-**Fig. 7(b) deployment (40 s).**  The reference (h = 0.0025, rho_inf = 1) is not a trustworthy reference for
-this case: with rho_inf = 1 (no numerical dissipation) the structural solver diverges (Newton) at t = 8.92 s
-with h = 0.01 and at t = 16.8 s with h = 0.005, so the time-step line has no completed run, and the runs
-at rho_inf = 0.8 and 0.6 differ from it, *and from each other*, by ~50-96 % of the tip-z peak (0.053 m at
-t = 39 s).  So while the boom deploys, tip z depends on the numerical damping of the high-frequency content
-(what is excited as the boom lengthens), not on the physical 0.1-1 Hz bending alone: the Fig. 7(b) tip-z
-curve is reproducible only for a fixed rho_inf and h.  Against this reference: the coupling lag is small
-(Gauss-Seidel 1.4 %, Jacobi 0.6 %, H = 0.02/0.04 s 4.4/6.5 %) and the mesh large (6 elements 66 %,
-4 elements 92 %).  Tip y (1e-3..1.5e-2 relative), hub attitude (< 0.06 deg) and T1 at the tip (< 0.02 K)
-are far less sensitive.  This needs a follow-up (a deploying run at rho_inf = 0.8 with h = 0.01/0.005/0.0025
-to separate h from rho_inf) before quoting digits for Fig. 7(b).
+**Fig. 7(b) deployment (40 s).**  The earlier finding (tip z depended by 50-96 % on rho_inf, and rho_inf = 1
+diverged) is explained and gone: the 1 mm initial deflection of the 0.1 m stub rings at 410 rad/s, fixed
+0.01 s steps (omega h = 4) did not resolve it and the numerical damping decided how much of it survived.
+With error-controlled steps at 1e-8 m, rho_inf = 0.6 and 0.9 now differ from 0.8 by 1.1 % and 1.5 % of the
+tip-z peak (0.048 m).  What remains is a *phase* error: the ringing accumulates ~10^3 rad of phase while the
+boom deploys, and the pointwise tip-z error behaves as 2 |sin(dphi/2)| with dphi ~ tol^(2/3) (second order):
+17 % at 1e-7, 73 % at 1e-6 (x4.3 = 10^(2/3) x 0.93), and at 1e-5 the phase has wrapped round (25 %, luck,
+not accuracy); by the same law the 1e-8 reference itself is ~4 % from the exact phase.  The amplitude
+measure (running peak) is within 12-21 % for 1e-5 ... 1e-7: it too moves with the phase, because the
+vibration beats with the spin-driven and thermal response (the paper's "beat phenomenon" of Fig. 7b).  The
+growth of the vibration amplitude with the length, which the paper describes, is right at the default: the
+unheated deployment follows the adiabatic invariant within 1 % at 1e-6 m for rho_inf = 0.6 and 0.8, against
+39 % of it with the old fixed 0.01 s steps (tests/test_boom_dynamics.py).  Tip y (<= 0.34 %), hub attitude
+(<= 0.045 deg) and T1 at the tip (<= 0.004 K) move little with any setting except the mesh.  The mesh is the
+largest error after the phase (6 elements: 71 % pointwise, 20 % amplitude); the coupling is negligible
+(Gauss-Seidel 1.1e-4, Jacobi 2.5e-4, constant hold 3.1e-4); the communication step with the midpoint hold
+gives 4.8 % / 6.7 % pointwise at H = 0.02 / 0.04 s but 0.5-0.7 % in amplitude (phase again).
 
-**Flutter growth rate (150 s).**  All five rows agree to 3-4 digits: sigma = 1.002-1.003e-3 /s, period
-10.50 s, peak tip z 0.0766 m.  At H = h = 0.01 s neither the coupling lag (Jacobi, Gauss-Seidel, iterative)
-nor the numerical damping (rho_inf 0.6 to 1.0) changes the flutter growth rate measurably: the growth is
-the physical thermal-lag mechanism (T1 lag ~21 s against the 10.5 s bending period), not a numerical
-artefact of the coupling or of the integrator, for this fixed-length cantilever.
+**Flutter growth rate (150 s).**  All seven rows agree to 3-4 digits: sigma = 1.002-1.003e-3 /s, period
+10.50 s, peak tip z 0.0766 m, with fixed or adaptive steps: at H = h = 0.01 s neither the coupling lag nor the
+numerical damping (rho_inf 0.6 to 1.0) nor the step control changes the flutter growth rate measurably; the
+growth is the physical thermal-lag mechanism (T1 lag ~21 s against the 10.5 s bending period).
 
-**Cost of a digit.**  Both time discretisations behave as first order here (error ratio 3.0 per halving
-against the finest run), so one more digit needs ~10x the steps.  The measured loop time grows much less than
-the step count: for the cantilever (re-run on a quiet machine) h = 0.01 -> 0.0025 s is 4x the structural
-steps but 10.3 -> 18.3 s, and H = 0.04 -> 0.01 s is 9.7 -> 18.3 s; the mesh 4 -> 10 elements costs ~1.3x.
-So at these sizes a digit in time costs ~2-3x wall time, while the mesh error (the largest) is cheap to
-reduce.  The deployment study's wall times were taken while other jobs loaded the 2 cores (up to 4 runs at a
-time): compare only within that table, and not the "wall-time factor" fits.
+**Cost of a digit.**  In the step tolerance: x2.25 wall time per 10x smaller Fig. 7(b) tip error (log-log fit
+of the tolerance line; 23.5 s at 1e-6 m to 50.6 s for the reference at 1e-8 m with its 0.0025 s cap and
+iterative coupling); the steps grow as tol^(-1/3) while the phase error falls as tol^(2/3).  In the mesh: 4 ->
+10 elements costs ~1.4x and is still the largest converging error.  The communication step costs little at
+these sizes (the structural sub-steps dominate).  Wall times: 2 runs at a time on 2 shared cores, compare
+within one table only.
 
-**Recommended defaults.**  Keep rho_inf = 0.8 (free in accuracy for the cantilever, and rho_inf = 1 is not robust
-while deploying), H = h = 0.01 s with Gauss-Seidel (coupling lag < 1e-3 of the peak; iterative only for
-H > 0.01 s), and spend the budget on elements: the mesh is the dominant error in both cases.
+**Recommended defaults (the scenes' defaults).**  `solver.step_tolerance = 1e-6` m (resolves the start
+transient and the amplitude growth; for a pointwise Fig. 7(b) history to a few per cent use 1e-8 m, about
+2.2x the time), `solver.time_step = run.communication_step = 0.01` s, Gauss-Seidel, rho_inf = 0.8, and
+`run.input_hold = constant` so that the orchestrator reproduces any FMI master (libcosim holds inputs too);
+use `run.input_hold = midpoint` to take a larger communication step (second order, tests/test_master.py).
+Spend the remaining budget on elements.
 """
 
 
@@ -205,7 +212,9 @@ def main(argv=None) -> int:
            "so it measures the change from n to 10 elements, not the distance to the converged mesh.", "",
            "Windows are shortened for the budget (Fig. 4: 30 s of 300 s; Fig. 7b: 40 s of 100 s; the growth "
            "part: 150 s).  Wall time = the co-simulation loop of the run (run.json `wall_time.loop`), measured on 2 "
-           "shared cores with two runs at a time while other work ran: it is noisy, use it as a rough ratio.", ""]
+           "shared cores with two runs at a time while other work ran: it is noisy, use it as a rough ratio.  "
+           "`err tip z amplitude` compares running peaks max_{s<=t} |tip z(s)| (orchestrator/study.py), "
+           "insensitive to a pure phase shift of a growing vibration.", ""]
     for case, title, overrides in CASES:
         scene = load_scene(REPO / "scenes" / f"{case}.toml", overrides)
         d = out / case

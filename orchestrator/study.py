@@ -13,8 +13,10 @@ the reference time grid (over the common time span):
 - ``err_tip_z`` / ``err_tip_y`` [1]: max |tip_deflection(t) - reference(t)| / max |reference tip deflection|
   (NaN when the reference peak is below `TIP_PEAK_FLOOR`: a deflection that stays zero has no relative
   error; the absolute ``abs_tip_*`` [m] are written too);
-- ``err_tip_z_envelope`` [1]: the same for the *amplitude* of tip z: the peak |tip z| in each window of
-  `ENVELOPE_WINDOW` seconds, run against reference, max difference / reference peak.  It separates amplitude
+- ``err_tip_z_envelope`` [1]: the same for the *amplitude* of tip z, the running peak
+  E(t) = max_{s <= t} |tip z(s)| (run interpolated onto the reference grid): max |E_run - E_ref| / reference
+  peak; never larger than ``err_tip_z``.  A phase shift moves E by at most the growth of the amplitude
+  over the shift; a falling amplitude is not seen.  It separates amplitude
   from phase: while the boom deploys from 0.1 m its first mode sweeps from ~65 Hz to ~0.1 Hz, so a phase
   error of the early fast ringing (hundreds of radians accumulated) makes ``err_tip_z`` large even when the
   vibration amplitude -- what a plot of the run shows -- is right;
@@ -60,7 +62,6 @@ FINEST: dict[str, Any] = {
     "solver.thermal_theta": "min",             # theta = 1: trapezoidal, second order
 }
 TIP_PEAK_FLOOR = 1e-9      # m: a reference tip peak below this is "no deflection" (relative error NaN)
-ENVELOPE_WINDOW = 1.0      # s: window of the amplitude measure err_tip_z_envelope
 STUDY_FIELDS = ("key", "value", "reference", "wall_time", "err_tip_z", "err_tip_y", "abs_tip_z", "abs_tip_y",
                 "err_hub_attitude", "err_T1_tip", "growth_rate", "status", "run", "err_tip_z_envelope")
 ERROR_FIELDS = ("err_tip_z", "err_tip_y", "abs_tip_z", "abs_tip_y", "err_hub_attitude", "err_T1_tip",
@@ -148,29 +149,19 @@ def _max_abs_diff(t_ref, x_ref, t, x) -> float:
     return float(np.max(np.abs(_interp(t_ref[span], t, x) - x_ref[span])))
 
 
-def _window_peaks(t, x, t0, window):
-    """Peak |x| in each window [t0 + k window, t0 + (k + 1) window) that holds samples (NaN where none)."""
-    k = np.floor((t - t0) / window).astype(int)
-    n = int(k.max()) + 1 if len(k) else 0
-    peaks = np.full(n, np.nan)
-    ok = k >= 0
-    if n:
-        np.fmax.at(peaks, k[ok], np.abs(x[ok]))
-    return peaks
-
-
-def _envelope_diff(t_ref, x_ref, t, x, window=ENVELOPE_WINDOW) -> float:
-    """Max over windows of |peak |x| of the run - peak |x| of the reference| (common time span only)."""
+def _envelope_diff(t_ref, x_ref, t, x) -> float:
+    """max_t |E_run(t) - E_ref(t)| with the running peak E(t) = max_{s <= t} |x(s)|, the run interpolated onto
+    the reference grid (common time span) as for the pointwise measure, so that a coarser recording does not
+    count as an amplitude error and the measure never exceeds the pointwise one."""
     if x_ref is None or x is None or len(t) == 0 or len(t_ref) == 0:
         return float("nan")
-    t0, t1 = max(t_ref[0], t[0]), min(t_ref[-1], t[-1])
-    sr, s = (t_ref >= t0) & (t_ref <= t1), (t >= t0) & (t <= t1)
-    pr = _window_peaks(t_ref[sr], x_ref[sr], t0, window)
-    pp = _window_peaks(t[s], x[s], t0, window)
-    m = min(len(pr), len(pp))
-    d = np.abs(pr[:m] - pp[:m])
-    d = d[np.isfinite(d)]
-    return float(np.max(d)) if len(d) else float("nan")
+    span = (t_ref >= t[0] - 1e-12) & (t_ref <= t[-1] + 1e-12)
+    if not span.any():
+        return float("nan")
+    tr = t_ref[span]
+    e_ref = np.maximum.accumulate(np.abs(x_ref[span]))
+    e_run = np.maximum.accumulate(np.abs(_interp(tr, t, x)))
+    return float(np.max(np.abs(e_run - e_ref)))
 
 
 def _tip_T1_name(res) -> str | None:

@@ -83,11 +83,12 @@ def test_compare_known_data():
 
 
 def test_envelope_error_separates_amplitude_from_phase():
-    """A chirp z = a(t) sin(phi(t)) sampled every 1 ms over 0-4 s, the run with a phase shifted by pi (so the
-    pointwise error is ~2 a) and the same amplitude a(t) = 1 + t: err_tip_z ~ 2 a_max / a_max = 2 while the
-    amplitude measure (peaks of 1 s windows, ENVELOPE_WINDOW) is ~0; with 10 % more amplitude instead, the
-    amplitude measure is 0.1 a_max / a_max = 0.1.  The window peaks of a 20-40 Hz oscillation sampled at 1 ms
-    miss the true peak by at most 1 - cos(pi f dt) < 0.8 %: tolerances 0.01 and 0.02."""
+    """A chirp z = a(t) sin(phi(t)) (40 Hz falling to 20 Hz) sampled every 1 ms over 0-4 s with a growing
+    amplitude a(t) = 1 + t; a run with the phase shifted by pi and the same amplitude: the pointwise error
+    is ~2 a, so err_tip_z = 2 a_max / a_max = 2, while the running-peak amplitude measure sees only the growth
+    of a over the shift (half a period: <= 0.025 s x da/dt = 0.025, i.e. 0.005 of a_max = 5) plus the
+    sampling of the peaks (1 - cos(pi f dt) <= 0.8 %): asserted below 0.03.  With 10 % more amplitude
+    instead it is 0.1 a_max / a_max = 0.1 (tolerance 0.01, the sampling)."""
     t = np.arange(0.0, 4.0 + 1e-12, 1e-3)
     phi = 2 * np.pi * (40.0 * t - 2.5 * t**2)
     a = 1.0 + t
@@ -97,7 +98,7 @@ def test_envelope_error_separates_amplitude_from_phase():
     bigger = Results(cols, np.column_stack([t, 1.1 * a * np.sin(phi), 0 * t]))
     e = study.compare(shifted, ref)
     assert e["err_tip_z"] == pytest.approx(2.0, abs=0.02)
-    assert e["err_tip_z_envelope"] == pytest.approx(0.0, abs=0.01)
+    assert e["err_tip_z_envelope"] < 0.03
     assert study.compare(bigger, ref)["err_tip_z_envelope"] == pytest.approx(0.1, abs=0.01)
 
 
