@@ -35,7 +35,7 @@ from orchestrator import sweep as sw      # noqa: E402
 from orchestrator.scene import load_scene  # noqa: E402
 
 VARIES = [("solver.step_tolerance", [0.0, 1e-5, 1e-6, 1e-7, 1e-8]),
-          ("solver.time_step", [0.01, 0.005, 0.0025]),
+          ("solver.time_step", [0.04, 0.01, 0.005, 0.0025]),
           ("run.communication_step", [0.04, 0.02, 0.01]),
           ("boom.elements", [4, 6, 10]),
           ("run.coupling", ["jacobi", "gauss-seidel", "iterative"]),
@@ -53,8 +53,8 @@ GROWTH_POINTS = [("run.coupling", "jacobi"), ("run.coupling", "gauss-seidel"), (
                  ("solver.spectral_radius", 0.6), ("solver.spectral_radius", 1.0),
                  ("solver.step_tolerance", 0.0), ("solver.step_tolerance", 1e-8)]
 RECOMMEND_TOL = 1e-2      # a setting is "good enough" when its max tip error is below 1 % of the peak
-DEFAULTS = {"solver.step_tolerance": 1e-6, "solver.time_step": 0.01, "run.communication_step": 0.01,
-            "boom.elements": 10, "run.coupling": "gauss-seidel", "run.input_hold": "constant",
+DEFAULTS = {"solver.step_tolerance": 1e-6, "solver.time_step": 0.04, "run.communication_step": 0.04,
+            "boom.elements": 10, "run.coupling": "gauss-seidel", "run.input_hold": "midpoint",
             "solver.spectral_radius": 0.8}
 
 
@@ -146,7 +146,7 @@ cross-section modes alive and the steps near 1e-4 s; the spectral-radius line sh
 
 **Fig. 4 heated cantilever (30 s).**  The mesh dominates by far: 4 and 6 elements differ from 10 by 9 % and
 4 % of the tip-z peak (T1 at the tip by 0.014 and 0.002 K).  Everything else is below 1e-3: the held
-exchange (`run.input_hold = constant`, the default and what every FMI master does) costs 5.1e-4 against the
+exchange (`run.input_hold = constant`, the schema default and what every FMI master does) costs 5.1e-4 against the
 midpoint hold at H = 0.01 s, while the midpoint hold at H = 0.04 s is at 3.0e-5 -- on this case the second-
 order exchange allows 4x the communication step at a tenth of the coupling error; Gauss-Seidel vs iterative
 5e-8, Jacobi 2e-6; the time-step cap 0.01/0.005 s against 0.0025 s 1.3e-4 (both runs settle at the same
@@ -183,12 +183,27 @@ iterative coupling); the steps grow as tol^(-1/3) while the phase error falls as
 these sizes (the structural sub-steps dominate).  Wall times: 2 runs at a time on 2 shared cores, compare
 within one table only.
 
+**The communication step with the midpoint hold, directly (Fig. 7(b), 40 s, against the same reference).**
+Scene settings otherwise (1e-6 m, Gauss-Seidel), each run alone on the machine, 2026-12-15:
+
+| H = solver.time_step [s] | input hold | loop [s] | err tip z | err tip z amplitude | err tip y | err hub att. [deg] | err T1 tip [K] |
+|---|---|---|---|---|---|---|---|
+| 0.01 | constant (the former scene default) | 12.2 | 0.766 | 0.205 | 0.00253 | 0.0375 | 0.00295 |
+| 0.02 | midpoint | 8.5 | 0.804 | 0.199 | 0.00268 | 0.0392 | 0.00312 |
+| 0.04 | midpoint | 6.6 | 0.829 | 0.194 | 0.00280 | 0.0403 | 0.00337 |
+
+With the midpoint hold the communication step (and the step cap with it) can go from 0.01 s to 0.04 s at no
+visible cost in accuracy: every measure moves by less than the phase error of the step tolerance that all
+three share, while the loop gets 1.8x cheaper.  (Fig. 4 above: midpoint at H = 0.04 s is 17x more
+accurate than the constant hold at 0.01 s.)
+
 **Recommended defaults (the scenes' defaults).**  `solver.step_tolerance = 1e-6` m (resolves the start
 transient and the amplitude growth; for a pointwise Fig. 7(b) history to a few per cent use 1e-8 m, about
-2.2x the time), `solver.time_step = run.communication_step = 0.01` s, Gauss-Seidel, rho_inf = 0.8, and
-`run.input_hold = constant` so that the orchestrator reproduces any FMI master (libcosim holds inputs too);
-use `run.input_hold = midpoint` to take a larger communication step (second order, tests/test_master.py).
-Spend the remaining budget on elements.
+2.2x the time); `run.communication_step = solver.time_step = 0.04` s with `run.input_hold = "midpoint"`,
+Gauss-Seidel, rho_inf = 0.8 -- set in every heated scene file (`scenes/default.toml`,
+`heated_cantilever.toml`, `deploy_beta*.toml`).  The schema defaults stay at H = 0.01 s with the constant
+hold: that is what any FMI master does with these FMUs (libcosim holds the latest values), so a scene that
+says nothing reproduces them.  Spend the remaining budget on elements.
 """
 
 

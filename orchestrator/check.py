@@ -304,8 +304,9 @@ def check_scene(scene: Scene, *, steps: int = CHECK_STEPS, cache: str | os.PathL
         report("libcosim: skipped (libcosimpy is not installed)")
         return rep
     H = scene["run.communication_step"]
-    short = scene.with_overrides([("run.coupling", "jacobi"), ("run.end_time", steps * H),
-                                  ("run.output_step", 0.0)])
+    # libcosim's fixed-step algorithm is Jacobi with the latest values held over the step
+    short = scene.with_overrides([("run.coupling", "jacobi"), ("run.input_hold", "constant"),
+                                  ("run.end_time", steps * H), ("run.output_step", 0.0)])
     col = "tip_deflection_z"
     if col not in parts[master.STRUCTURAL].vars:
         rep.errors.append(f"{parts[master.STRUCTURAL].label} has no output '{col}' to compare")

@@ -22,8 +22,9 @@ Two files describe it, each self-contained:
 
 Coupling: libcosim's fixed-step algorithm steps all simulators from the outputs of the previous
 communication point, which is ``run.coupling = "jacobi"``; an exported system therefore reproduces the
-orchestrator's Jacobi run (tested to 1e-9 m on the tip deflection, ``tests/test_export.py``).  The
-scene's ``run.coupling`` is not representable in either format and is not exported.
+orchestrator's Jacobi run with ``run.input_hold = "constant"`` (tested to 1e-9 m on the tip deflection,
+``tests/test_export.py``).  The scene's ``run.coupling`` and ``run.input_hold`` are not representable in
+either format and are not exported.
 
 Names: SSP/OSP address parameters by FMU variable name, which is the scene key (``boom.tip_mass``);
 values are written with ``repr`` (shortest round-trip decimal), so a reader gets the same doubles.

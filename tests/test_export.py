@@ -40,7 +40,7 @@ STEPS = 50                   # run.end_time / H
 H = 0.01                     # s
 TIP_TOL = 1e-9               # m, the acceptance tolerance (deflections are ~1e-3 m)
 OVERRIDES = [f"boom.elements={ELEMENTS}", f"run.end_time={STEPS * H}", f"run.communication_step={H}",
-             "run.coupling=jacobi", "boom.tip_mass=2.0", "heating.solar_flux=1400.0"]
+             "run.coupling=jacobi", "run.input_hold=constant", "boom.tip_mass=2.0", "heating.solar_flux=1400.0"]
 
 
 @pytest.fixture(scope="module")

@@ -42,7 +42,7 @@ STEPS = 50                   # END_TIME / H
 TIP_TOL = 1e-9               # m, absolute: the acceptance tolerance of the brief
 CHILD_TIMEOUT = 300          # s; a child that hangs (e.g. a GIL deadlock) fails the test, not CI
 OVERRIDES = [f"run.end_time={END_TIME}", f"run.communication_step={COMM_STEP_NS * 1e-9}",
-             f"boom.elements={ELEMENTS}"]
+             f"boom.elements={ELEMENTS}", "run.input_hold=constant"]   # libcosim holds the latest values
 
 
 # --------------------------------------------------------------------------------------------------

@@ -683,7 +683,8 @@ def test_real_fmus_run_coupled(real_fmus, tmp_path):
     L = 0.1 m, T1 = 0) and run.json carries GUIDs, Newton statistics and the overhead split."""
     root, paths = real_fmus
     scene = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "default.toml",
-                       [f"boom.elements={INTEGRATION_ELEMENTS}", "run.end_time=0.03"])
+                       [f"boom.elements={INTEGRATION_ELEMENTS}", "run.end_time=0.03",
+                        "run.communication_step=0.01"])
     res = master.run(scene, tmp_path / "out", cache=root)
     assert res.status == "completed" and len(res.time) == 4
     nodes = INTEGRATION_ELEMENTS + 1
@@ -720,7 +721,7 @@ def test_real_fmus_heating_off_and_one_way(real_fmus):
     assert off["fmus"]["structural"]["start_values"]["effects.heating"] == "off"
     one = _run_info(load_scene(base / "deploy_beta0_0rpm.toml",
                                [f"boom.elements={INTEGRATION_ELEMENTS}", "run.end_time=0.02",
-                                "effects.heating=one-way"]), root)
+                                "run.communication_step=0.01", "effects.heating=one-way"]), root)
     assert one["connections"]["structural->thermal"] == ["boom_length", "boom_length_rate"]
     assert len(one["connections"]["thermal->structural"]) == 3 * (INTEGRATION_ELEMENTS + 1)
 
@@ -851,7 +852,7 @@ def test_real_alternative_thermal_fmus(real_fmus):
     except Exception as exc:
         pytest.skip(f"alternative thermal FMUs do not build yet: {type(exc).__name__}: {str(exc)[:200]}")
     base = Path(__file__).resolve().parents[1] / "scenes"
-    common = [f"boom.elements={INTEGRATION_ELEMENTS}", "run.end_time=0.02"]
+    common = [f"boom.elements={INTEGRATION_ELEMENTS}", "run.end_time=0.02", "run.communication_step=0.01"]
     presc = master.run(load_scene(base / "heated_cantilever.toml",
                                   common + ["effects.heating=prescribed", "heating.prescribed_T1=2.0"]), cache=root)
     assert presc.info["fmus"]["thermal"]["model_name"] == "BoomThermalPrescribed"

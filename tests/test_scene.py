@@ -46,11 +46,18 @@ def test_defaults_are_the_papers():
     assert w * h**3 / 12 == pytest.approx(1.1073e-8, rel=1e-4)
 
 
+# the steps of every heated scene file (docs/accuracy.md, "Recommended defaults")
+HEATED_SCENE_STEPS = {"run.communication_step": 0.04, "solver.time_step": 0.04, "run.input_hold": "midpoint"}
+
+
 def test_default_toml_is_the_default_scene_at_3_rpm_and_80_deg():
     """scenes/default.toml (Fig. 7b) is the default scene with hub.spin_rate_rpm = 3 and
-    heating.incidence_deg = 80 (the schema defaults are the first section-4 case, 0 rpm and 0 deg)."""
+    heating.incidence_deg = 80 (the schema defaults are the first section-4 case, 0 rpm and 0 deg), and with
+    the steps docs/accuracy.md recommends for heated scenes: H = h_max = 0.04 s with the midpoint hold (the
+    schema keeps 0.01 s and the constant hold of a plain FMI master)."""
     s, d = load_scene(SCENES / "default.toml"), default_scene()
-    assert dict(s.values) == dict(d.values, **{"hub.spin_rate_rpm": 3.0, "heating.incidence_deg": 80.0})
+    assert dict(s.values) == dict(d.values, **{"hub.spin_rate_rpm": 3.0, "heating.incidence_deg": 80.0},
+                                  **HEATED_SCENE_STEPS)
     assert s.name == "default" and s.explicit
 
 
@@ -236,7 +243,10 @@ def test_shipped_scenes_encode_their_case(name):
     """Each shipped scene loads and has its paper case's distinguishing values (section 3 / 4)."""
     s = load_scene(SCENES / name)
     stem = Path(name).stem
-    assert s["run.communication_step"] == 0.01 and s["boom.elements"] == 10
+    heated = s["effects.heating"] != "off"
+    steps = HEATED_SCENE_STEPS if heated else {"run.communication_step": 0.01, "solver.time_step": 0.01,
+                                               "run.input_hold": "constant"}
+    assert {k: s[k] for k in steps} == steps and s["boom.elements"] == 10
     if stem.startswith("moving_beam"):
         assert s["boom.section"] == "rectangle" and s["effects.heating"] == "off"
         assert s["boom.width"] * s["boom.height"] == pytest.approx(1.4661e-3, rel=1e-4)
@@ -261,7 +271,8 @@ def test_shipped_scenes_encode_their_case(name):
         else:
             assert s["effects.heating"] == "coupled" and s["heating.incidence_deg"] == float(heat[4:])
         other = {k: v for k, v in s.values.items()
-                 if k not in ("hub.spin_rate_rpm", "heating.incidence_deg", "effects.heating")}
+                 if k not in ("hub.spin_rate_rpm", "heating.incidence_deg", "effects.heating")
+                 and not (heat != "noheat" and k in HEATED_SCENE_STEPS)}
         base = {k: v for k, v in default_scene().values.items() if k in other}
         assert other == base        # otherwise exactly the section-4 spacecraft
 

@@ -38,6 +38,8 @@ STATIC_TOL = 1e-12          # relative force residual of the static pre-solve
 STATIC_MAX_ITER = 30
 DEFLECTION_SECANT_ITER = 8  # secant iterations on the tip force for the initial tip deflection
 H_MIN_FRACTION = 1.0 / 1024.0  # smallest sub-step as a fraction of solver.time_step before giving up
+H_MIN_FRACTION_ADAPTIVE = 2.0**-20   # the same with adaptive steps: the error control, not Newton, sets the
+                                     # early steps (~1e-4 s for the 0.1 m start, whatever solver.time_step is)
 
 
 class StructuralSolverError(RuntimeError):
@@ -723,7 +725,8 @@ class BoomStructure:
         adaptive = self.config.step_tolerance > 0.0
         try:
             alpha, stats = self.integrator.advance(self.problem, state.alpha, t_end, h,
-                                                   h_min=h * H_MIN_FRACTION,
+                                                   h_min=h * (H_MIN_FRACTION_ADAPTIVE if adaptive
+                                                              else H_MIN_FRACTION),
                                                    tolerance=self.config.step_tolerance if adaptive else None,
                                                    error_scale=self.error_scale if adaptive else None)
         except NewtonFailure as exc:

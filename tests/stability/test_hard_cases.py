@@ -99,7 +99,8 @@ def tip_mass_omega(L):
 @pytest.fixture(scope="module")
 def heated_hard_start():
     """scenes/default.toml (Fig. 7b: free hub at 3 rpm, beta = 80 deg, coupled heating, 10 elements from
-    0.1 m = 1 cm elements), 0-45 s (deployment ends at 39 s), defaults h = H = 0.01 s.  ~16 s wall."""
+    0.1 m = 1 cm elements), 0-45 s (deployment ends at 39 s), the scene's steps h <= H = 0.04 s (adaptive,
+    midpoint hold).  ~6 s wall."""
     return _run("default.toml", ["run.end_time=45"])
 
 
@@ -121,21 +122,21 @@ def test_heated_hard_start_from_0p1m_with_10_elements(heated_hard_start):
     assert np.mean(spin[t >= 39]) == pytest.approx(0.80313 * 3.0, rel=0.03)
 
 
-def _ten_times_steps(overrides):
-    res = _run("default.toml", ["run.end_time=45", "solver.time_step=0.1", "run.communication_step=0.1"]
-               + overrides)
-    return res
+def _ten_times_steps(step, overrides):
+    return _run("default.toml", ["run.end_time=45", f"solver.time_step={step}", f"run.communication_step={step}"]
+                + overrides)
 
 
 def test_ten_times_larger_steps(heated_hard_start):
-    """scenes/default.toml (heated hard start, 3 rpm, beta = 80 deg) with solver.time_step = run.communication_step
-    = 0.1 s (10x the defaults), 0-45 s (450 communication steps); the structural steps adapt below 0.1 s to the
-    default solver.step_tolerance (1e-6 m).  Expected: checks (i)-(iv), and the tip z history agrees with the
-    default-step run (fixture) to 20 % of its peak: the structural steps are error-controlled in both runs, so
-    what differs is the coupling lag of the held temperatures, first order in H (heated cantilever:
-    1.5e-3 of the peak at H = 0.04 s, docs/accuracy.md) and the step cap.  Measured 2026-12-15: passes, ~35 s
-    wall (before the adaptive steps: fixed 0.1 s steps failed, see the next test)."""
-    res = _ten_times_steps([])
+    """scenes/default.toml (heated hard start, 3 rpm, beta = 80 deg, midpoint hold) with solver.time_step =
+    run.communication_step = 0.4 s (10x the scene's 0.04 s), 0-45 s (113 communication steps); the
+    structural steps adapt below 0.4 s to the default solver.step_tolerance (1e-6 m).  Expected: checks
+    (i)-(iv), and the tip z history agrees with the default-step run (fixture) to 20 % of its peak: the
+    structural steps are error-controlled in both runs, so what differs is the exchange of the temperatures
+    over the longer communication step, second order in H with the midpoint hold (docs/accuracy.md,
+    tests/test_master.py), and the step cap.  ~10 s wall (before the adaptive steps: fixed 0.1 s steps
+    failed, see the next test)."""
+    res = _ten_times_steps(0.4, [])
     _check_numerics(res)
     fine = heated_hard_start
     t = _col(res, "time")
@@ -149,9 +150,10 @@ def test_ten_times_larger_steps(heated_hard_start):
                    "generalized-alpha halves the step down to h_min = 9.77e-5 s, 'Newton diverges' -> "
                    "SimulationError.  Adaptive steps (the default, previous test) pass.")
 def test_ten_times_larger_fixed_steps(heated_hard_start):
-    """As test_ten_times_larger_steps with fixed structural steps of 0.1 s (solver.step_tolerance = 0): the
-    plain scheme at omega h = 41 for the 0.1 m stub's first mode.  Same expectations.  Currently FAILS."""
-    res = _ten_times_steps(["solver.step_tolerance=0"])
+    """The run that failed before the adaptive steps: h = H = 0.1 s (10x the former defaults), fixed structural
+    steps (solver.step_tolerance = 0) and the constant hold: the plain scheme at omega h = 41 for the 0.1 m
+    stub's first mode.  Same expectations as above.  Currently FAILS."""
+    res = _ten_times_steps(0.1, ["solver.step_tolerance=0", "run.input_hold=constant"])
     _check_numerics(res)
     t = _col(res, "time")
     z_fine = np.interp(t, _col(heated_hard_start, "time"), _col(heated_hard_start, "tip_deflection_z"))
@@ -240,7 +242,7 @@ def test_thermal_flutter_1000s_grows_at_the_physical_rate():
 
 def test_thermal_shock_10x_flux_sun_switched_on_mid_deployment():
     """scenes/default.toml (heated hard start, 3 rpm, beta = 80 deg, 10 elements) with solar_flux = 13500
-    W/m2 (10x Table 1) and sun_on_time = 20 s (mid-deployment), 0-24 s, h = H = 0.01 s.  ~8 s wall.
+    W/m2 (10x Table 1) and sun_on_time = 20 s (mid-deployment), 0-24 s, the scene's h <= H = 0.04 s.
     Expected: checks (i)-(iv); before 20 s no solar load: T1 = 0 exactly and the tip T0 (a material point
     deployed at t = 0, far (>> the 1 cm conduction length sqrt(k t/(rho c))) from the root) follows
     radiative_cooling (closed form): cooling within 3 % of the closed-form drop
@@ -295,7 +297,7 @@ def test_boom_turned_away_from_the_sun_is_shadowed():
     """scenes/heated_cantilever.toml (clamped 7.5 m tube, coupled heating) with heating.incidence_deg = 180:
     S0_vec = S0 (0, 0, +1), so S = -S0 r_z.z/|r_z| < 0 at every node of the (nearly straight) boom, clamped
     to 0 (tube_heat module docstring: a section turned away is not cooled by the sun).  1 mm initial tip
-    deflection, 6 elements, 0-20 s, defaults h = H = 0.01 s.  ~3 s wall.
+    deflection, 6 elements, 0-20 s, the scene's h <= H = 0.04 s.  ~2 s wall.
     Expected: checks (i)-(iv); shadowed_nodes = 7 (all n + 1 nodes) after the first step; T1 = 0 everywhere
     (no load); the tip T0 follows radiative_cooling (closed form) to 0.02 K (6 elements of 1.25 m: the root
     node's fixed 290 K reaches the tip node only through the consistent capacity/conduction coupling of
@@ -314,7 +316,7 @@ def test_boom_turned_away_from_the_sun_is_shadowed():
 
 
 def test_nonconverging_iterative_coupling_is_reported():
-    """scenes/heated_cantilever.toml, 6 elements, 0-2 s, run.coupling = "iterative" with
+    """scenes/heated_cantilever.toml, 6 elements, 0-2 s in steps of 0.01 s, run.coupling = "iterative" with
     coupling_max_iterations = 1 and coupling_tolerance = 1e-14 K (below what one pass can reach: the
     temperatures still change by ~1e-8 K between passes).  ~1 s wall.
     Expected (orchestrator/master.py docstring): the run completes, run.json reports nonconverged_steps =
@@ -322,7 +324,8 @@ def test_nonconverging_iterative_coupling_is_reported():
     the recorded coupling_residual (the last iterate change) is >= the tolerance at those steps."""
     with pytest.warns(RuntimeWarning, match="coupling_max_iterations"):
         res = _run("heated_cantilever.toml", ["run.end_time=2", "boom.elements=6", "run.coupling=iterative",
-                                              "run.coupling_max_iterations=1", "run.coupling_tolerance=1e-14"],
+                                              "run.coupling_max_iterations=1", "run.coupling_tolerance=1e-14",
+                                              "run.communication_step=0.01"],
                    expect_warning=True)
     _check_numerics(res)
     c = res.info["coupling"]
