@@ -11,9 +11,11 @@ reused on a re-run, so an interrupted regeneration loses nothing):
    scheme and the generalized-alpha spectral radius, at the default steps (a sweep, no reference).
 
 Each study varies one setting at a time about the reference (finest values):
-solver.time_step 0.01/0.005/0.0025 s, run.communication_step 0.04/0.02/0.01 s, boom.elements 4/6/10,
-run.coupling jacobi/gauss-seidel/iterative, solver.spectral_radius 0.6/0.8/1.0.  The structural step is at
-most the communication step, so the time-step line holds H = 0.01 s and sub-steps it.
+solver.step_tolerance 0/1e-5/1e-6/1e-7/1e-8 m, solver.time_step 0.01/0.005/0.0025 s,
+run.communication_step 0.04/0.02/0.01 s, run.input_hold constant/midpoint, boom.elements 4/6/10,
+run.coupling jacobi/gauss-seidel/iterative, solver.spectral_radius 0.6/0.8/0.9.  The structural step is at
+most the communication step, so the time-step line holds H = 0.01 s and sub-steps it; the scenes'
+H = h_max = 0.04 s (both together) is compared directly in the findings.
 
 Wall times are measured on whatever machine runs this (2 shared cores when docs/accuracy.md was written):
 compare them as ratios within one run of this script.  About 20 min on 2 cores.
@@ -35,7 +37,7 @@ from orchestrator import sweep as sw      # noqa: E402
 from orchestrator.scene import load_scene  # noqa: E402
 
 VARIES = [("solver.step_tolerance", [0.0, 1e-5, 1e-6, 1e-7, 1e-8]),
-          ("solver.time_step", [0.04, 0.01, 0.005, 0.0025]),
+          ("solver.time_step", [0.01, 0.005, 0.0025]),
           ("run.communication_step", [0.04, 0.02, 0.01]),
           ("boom.elements", [4, 6, 10]),
           ("run.coupling", ["jacobi", "gauss-seidel", "iterative"]),
@@ -171,8 +173,8 @@ largest error after the phase (6 elements: 71 % pointwise, 20 % amplitude); the 
 (Gauss-Seidel 1.1e-4, Jacobi 2.5e-4, constant hold 3.1e-4); the communication step with the midpoint hold
 gives 4.8 % / 6.7 % pointwise at H = 0.02 / 0.04 s but 0.5-0.7 % in amplitude (phase again).
 
-**Flutter growth rate (150 s).**  All seven rows agree to 3-4 digits: sigma = 1.002-1.003e-3 /s, period
-10.50 s, peak tip z 0.0766 m, with fixed or adaptive steps: at H = h = 0.01 s neither the coupling lag nor the
+**Flutter growth rate (150 s).**  All seven rows agree to 3 digits: sigma = 1.001-1.002e-3 /s (1.002-1.003e-3
+with H = 0.01 s and the constant hold, the run of 2026-12-14), period 10.50 s, peak tip z 0.0766 m, with fixed or adaptive steps: at the scene's steps neither the coupling lag nor the
 numerical damping (rho_inf 0.6 to 1.0) nor the step control changes the flutter growth rate measurably; the
 growth is the physical thermal-lag mechanism (T1 lag ~21 s against the 10.5 s bending period).
 
@@ -243,7 +245,8 @@ def main(argv=None) -> int:
     for key, value in GROWTH_POINTS:
         points += sw.expand_grid(scene, [(key, [value])])
     res = sw.run_points(points, out / "growth", jobs=args.jobs, log=log)
-    doc += ["### Flutter growth rate of the heated cantilever (150 s, default steps H = h = 0.01 s)", "",
+    doc += ["### Flutter growth rate of the heated cantilever (150 s, the scene's steps: H = h_max = 0.04 s, "
+            "midpoint hold)", "",
             "Growth rate sigma of the tip-z oscillation about its running mean (`orchestrator.sweep.growth_rate`: "
             "twiced one-period boxcar mean removed, half-cycle envelope peaks, least-squares slope of their log).  "
             "Each row changes one setting from the scene (gauss-seidel, rho_inf = 0.8).", "",
