@@ -294,19 +294,24 @@ def test_hard_start_spin_rate_follows_angular_momentum(hard_start):
 
 # ---------------------------------------------------------------------------------------------------------------
 # 4. rigid deployment of a straight boom
-def _straight_deployment(acceleration, t_end, every):
-    """Straight Table-1 boom (no initial deflection), 1.5 kg tip mass, clamped hub, no spin, dt = 0.01 s."""
-    cfg = StructuralConfig(initial_tip_deflection=0.0, hub="clamped", thermal_loads=False, acceleration=acceleration)
+def _output_history(cfg, t_end, every, pick):
+    """Run cfg without heat from its initial state; rows pick(t, outputs) every ``every`` seconds."""
     model = BoomStructure(cfg)
     state = model.initial_state()
     inputs = neutral_inputs(cfg.elements)
     rows = []
     for t in np.arange(every, t_end + 1e-9, every):
         state = model.advance(state, t, inputs)
-        out = model.outputs(state)
-        rows.append((t, out["tip_deflection_y"], out["tip_deflection_z"], out["strain_energy"],
-                     out["tip_position"][0] - cfg.hub_radius - out["boom_length"], out["boom_length"]))
-    return cfg, np.array(rows)
+        rows.append(pick(t, model.outputs(state)))
+    return np.array(rows)
+
+
+def _straight_deployment(acceleration, t_end, every):
+    """Straight Table-1 boom (no initial deflection), 1.5 kg tip mass, clamped hub, no spin, dt = 0.01 s."""
+    cfg = StructuralConfig(initial_tip_deflection=0.0, hub="clamped", thermal_loads=False, acceleration=acceleration)
+    return cfg, _output_history(cfg, t_end, every, lambda t, out: (
+        t, out["tip_deflection_y"], out["tip_deflection_z"], out["strain_energy"],
+        out["tip_position"][0] - cfg.hub_radius - out["boom_length"], out["boom_length"]))
 
 
 def test_straight_boom_deploying_at_constant_speed_stays_straight_and_unstrained():
@@ -425,15 +430,7 @@ def adiabatic_tip_amplitude(L):
 def _deploying_vibration(step_tolerance, t_end=8.0, every=0.01):
     """Section-4 deployment (clamped hub, no heat, 10 elements from 0.1 m, 1 mm initial tip z), h <= 0.01 s."""
     cfg = StructuralConfig(hub="clamped", thermal_loads=False, time_step=0.01, step_tolerance=step_tolerance)
-    model = BoomStructure(cfg)
-    state = model.initial_state()
-    inputs = neutral_inputs(cfg.elements)
-    rows = []
-    for t in np.arange(every, t_end + 1e-9, every):
-        state = model.advance(state, t, inputs)
-        out = model.outputs(state)
-        rows.append((t, out["boom_length"], out["tip_deflection_z"]))
-    return np.array(rows)
+    return _output_history(cfg, t_end, every, lambda t, out: (t, out["boom_length"], out["tip_deflection_z"]))
 
 
 def test_deploying_boom_vibration_grows_as_the_adiabatic_invariant_says():

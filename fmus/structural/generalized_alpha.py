@@ -300,15 +300,7 @@ class _BandedFactorization:
         data = np.asarray(values, dtype=float)
         self.diag_S = diag_S
         if equilibrate:
-            adiag = np.abs(diag_S)
-            floor = max(DIAG_FLOOR, np.finfo(float).eps * (adiag.max() if n else 1.0) * 1e-3)
-            d = np.empty(N)
-            d[:n] = 1.0 / np.sqrt(np.maximum(adiag, floor))
-            gmax = np.zeros(m)
-            if m:
-                gi = layout.g_index
-                np.maximum.at(gmax, layout.g_rows, np.abs(data[gi]) * d[layout.g_cols])
-            d[n:] = 1.0 / np.where(gmax > 0.0, gmax, 1.0)
+            d = _equilibration(diag_S, m, layout.g_rows, layout.g_cols, data[layout.g_index])
             data = data * d[layout.rows] * d[layout.cols]
         else:
             d = np.ones(N)
@@ -333,22 +325,45 @@ class _BandedFactorization:
         N = lay.n + lay.m
         kl, ku = lay.kl, lay.ku
         be = b[lay.order] * self.dp
-        y = _dgbtrs(self.lu, kl, ku, be, self.piv)[0]
-        for attempt in range(2):
-            res = be - self.A @ y
-            scale = self.normA * _amax(y) + _amax(be)
-            err = _amax(res) / scale if scale > 0.0 else 0.0
-            if err <= LINEAR_BACKWARD_ERROR_TOL:
-                break
-            if attempt == 1 or not np.isfinite(err):
-                raise NewtonFailure(f"linear solve inaccurate: backward error {err:.3g} after refinement",
-                                    reason="ill-conditioned iteration matrix")
-            y = y + _dgbtrs(self.lu, kl, ku, res, self.piv)[0]
+        y = _refined_solve(lambda r: _dgbtrs(self.lu, kl, ku, r, self.piv)[0], self.A, self.normA, be)
         x = np.empty(N)
         x[lay.order] = self.dp * y
         if counters is not None:
             counters["time_solve"] += time.perf_counter() - t_a
         return x
+
+
+def _equilibration(diag_S, m, g_rows, g_cols, g_vals):
+    """Symmetric scaling d (n + m,) of [[S, G^T], [G, 0]]: 1/sqrt|S_ii| on the coordinates (floored), then
+    1 / (row max of |G| d) on the constraints; G given by its entries (g_rows, g_cols, g_vals)."""
+    n = len(diag_S)
+    adiag = np.abs(diag_S)
+    floor = max(DIAG_FLOOR, np.finfo(float).eps * (adiag.max() if n else 1.0) * 1e-3)
+    d = np.empty(n + m)
+    d[:n] = 1.0 / np.sqrt(np.maximum(adiag, floor))
+    gmax = np.zeros(m)
+    if m:
+        np.maximum.at(gmax, g_rows, np.abs(g_vals) * d[:n][g_cols])
+    d[n:] = 1.0 / np.where(gmax > 0.0, gmax, 1.0)
+    return d
+
+
+def _refined_solve(lu_solve, A, normA, b):
+    """y = A^-1 b from the factor's ``lu_solve``; check the normwise backward error, refine once if too large.
+
+    Raises NewtonFailure when the error is still above LINEAR_BACKWARD_ERROR_TOL after one refinement."""
+    y = lu_solve(b)
+    for attempt in range(2):
+        res = b - A @ y
+        scale = normA * _amax(y) + _amax(b)
+        err = _amax(res) / scale if scale > 0.0 else 0.0
+        if err <= LINEAR_BACKWARD_ERROR_TOL:
+            break
+        if attempt == 1 or not np.isfinite(err):
+            raise NewtonFailure(f"linear solve inaccurate: backward error {err:.3g} after refinement",
+                                reason="ill-conditioned iteration matrix")
+        y = y + lu_solve(res)
+    return y
 
 
 class _Factorization:
@@ -370,14 +385,7 @@ class _Factorization:
         np.add.at(diag, Sc.row[on], Sc.data[on])
         self.diag_S = diag                           # diagonal of S (unequilibrated), for the residual test
         if equilibrate:
-            adiag = np.abs(diag)
-            floor = max(DIAG_FLOOR, np.finfo(float).eps * (adiag.max() if n else 1.0) * 1e-3)
-            d = np.empty(n + m)
-            d[:n] = 1.0 / np.sqrt(np.maximum(adiag, floor))
-            gmax = np.zeros(m)
-            if m:
-                np.maximum.at(gmax, Gc.row, np.abs(Gc.data) * d[:n][Gc.col])
-            d[n:] = 1.0 / np.where(gmax > 0.0, gmax, 1.0)
+            d = _equilibration(diag, m, Gc.row, Gc.col, Gc.data)
             data = data * d[rows] * d[cols]
         else:
             d = np.ones(n + m)
@@ -400,15 +408,8 @@ class _Factorization:
         data = A.data.astype(float)
         self.diag_S = diag_S
         if equilibrate:
-            adiag = np.abs(diag_S)
-            floor = max(DIAG_FLOOR, np.finfo(float).eps * (adiag.max() if n else 1.0) * 1e-3)
-            d = np.empty(N)
-            d[:n] = 1.0 / np.sqrt(np.maximum(adiag, floor))
-            gmax = np.zeros(m)
             g = (rows >= n) & (cols < n)
-            if m:
-                np.maximum.at(gmax, rows[g] - n, np.abs(data[g]) * d[cols[g]])
-            d[n:] = 1.0 / np.where(gmax > 0.0, gmax, 1.0)
+            d = _equilibration(diag_S, m, rows[g] - n, cols[g], data[g])
             data = data * d[rows] * d[cols]
         else:
             d = np.ones(N)
@@ -426,17 +427,7 @@ class _Factorization:
         """Solve A x = b; check the normwise backward error, refine once if it is too large."""
         t_a = time.perf_counter()
         be = self.d * b
-        y = self.lu.solve(be)
-        for attempt in range(2):
-            res = be - self.A @ y
-            scale = self.normA * _amax(y) + _amax(be)
-            err = _amax(res) / scale if scale > 0.0 else 0.0
-            if err <= LINEAR_BACKWARD_ERROR_TOL:
-                break
-            if attempt == 1 or not np.isfinite(err):
-                raise NewtonFailure(f"linear solve inaccurate: backward error {err:.3g} after refinement",
-                                    reason="ill-conditioned iteration matrix")
-            y = y + self.lu.solve(res)
+        y = _refined_solve(self.lu.solve, self.A, self.normA, be)
         if counters is not None:
             counters["time_solve"] += time.perf_counter() - t_a
         return self.d * y
