@@ -649,10 +649,25 @@ class AncfBeamElements:
         dQTdq : ndarray (n, 24, 24), (n, 8, 8) with ``scalar``, or None
             Exact tangent (Q_T is linear in the products h, so dQ_T/dq = KT8 (x) I3).
         """
-        l = _check_length(l)
+        KT8 = self.thermal_matrix(l, T0, T1, T2)
+        Q_T = self.apply_thermal_matrix(KT8, q_e)
+        return Q_T, (None if not jacobian else KT8 if scalar else expand_scalar(KT8))
+
+    def apply_thermal_matrix(self, KT8, q_e):
+        """Q_T = (KT8 (x) I3) q of thermal_forces for a KT8 from thermal_matrix (Q_T is linear in q) [N]."""
         E = np.array(q_e, dtype=float).reshape(self.n, 8, 3)
         E[:, 4] -= E[:, 0]                                          # translation invariant, as above
         E[:, 0] = 0.0
+        return (KT8 @ E).reshape(self.n, 24)
+
+    def thermal_matrix(self, l, T0, T1, T2):
+        """The 8x8 scalar factor KT8 (n, 8, 8) of Eq. (28): Q_T = (KT8 (x) I3) q, a function of l and T only.
+
+        eps_xx is quadratic in q, so d eps_xx/dq is linear and Q_T = K_T(l, T) q exactly; a caller whose
+        temperatures stay fixed over many residual evaluations (one communication step) computes this once
+        per element length.  Arguments as thermal_forces; raises ValueError for a bad temperature array.
+        """
+        l = _check_length(l)
         mat = self.material
         T = []
         for name, Tk in (("T0", T0), ("T1", T1), ("T2", T2)):
@@ -666,9 +681,7 @@ class AncfBeamElements:
         tau = (1.0 - xi) * Tn[:-1, None, :] + xi * Tn[1:, None, :]  # (n, MT, 3)
         tau = tau * (mat.youngs_modulus * mat.expansion_coefficient * self._w_T)[None, :, None]
         PTP = self._PTP[0] + self._PTP[1] / l + self._PTP[2] / l**2    # (MT, 3, 8, 8)
-        KT8 = l * (tau.reshape(self.n, -1) @ PTP.reshape(-1, 64)).reshape(self.n, 8, 8)
-        Q_T = (KT8 @ E).reshape(self.n, 24)
-        return Q_T, (None if not jacobian else KT8 if scalar else expand_scalar(KT8))
+        return l * (tau.reshape(self.n, -1) @ PTP.reshape(-1, 64)).reshape(self.n, 8, 8)
 
     # ---------------------------------------------------------------------------- mass quadrature
     def material_points(self, q_e, qd_e, l, l_dot):

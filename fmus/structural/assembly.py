@@ -197,6 +197,7 @@ class _BoomProblem:
         self.rotating_triples = np.concatenate([np.arange(N).reshape(-1, 3), N + r + np.arange(3)[None, :]])
         self.inputs: StructuralInputs | None = None
         self._t_cache = None
+        self._kt_cache = None      # (key, KT8): the thermal matrix of the current temperatures and length
         self._spin_cache = None
 
     # ---- time-dependent data (length and the inertia matrices), cached per time
@@ -248,10 +249,10 @@ class _BoomProblem:
         Q_e, dQ_e = m.elements.elastic_forces(q_e, d["l"], jacobian=jacobian)
         inp = self.inputs
         if m.thermal:
-            QT_e, dQT_e = m.elements.thermal_forces(q_e, d["l"], inp.T0, inp.T1, inp.T2, jacobian=jacobian)
-            Q_e = Q_e - QT_e
+            KT8 = self._thermal_matrix(d["l"])
+            Q_e = Q_e - m.elements.apply_thermal_matrix(KT8, q_e)
             if jacobian:
-                dQ_e = dQ_e - dQT_e
+                dQ_e = dQ_e - ancf_beam.expand_scalar(KT8)
         if m.moving:
             # moving-mesh inertia C v + K q element by element (8x8 factors), summed with Q before the scatter
             inert = d["C8"] @ v[m.dofs].reshape(n, 8, 3) + d["K8"] @ q_e.reshape(n, 8, 3)
@@ -270,6 +271,15 @@ class _BoomProblem:
                 C_t = m.zero
         return f, K_t, C_t
 
+    def _thermal_matrix(self, l):
+        """KT8 of the current inputs at element length l, computed once per (temperatures, l): Q_T is linear
+        in q (ancf_beam.thermal_matrix), and the temperatures are held over a communication step."""
+        inp = self.inputs
+        key = (l,) + tuple(np.asarray(T, dtype=float).tobytes() for T in (inp.T0, inp.T1, inp.T2))
+        if self._kt_cache is None or self._kt_cache[0] != key:
+            self._kt_cache = (key, self.m.elements.thermal_matrix(l, inp.T0, inp.T1, inp.T2))
+        return self._kt_cache[1]
+
     def saddle_values(self, q, v, lam, t, cM, cC, cK):
         """Values of [[S, Phi_q^T], [Phi_q, 0]], S = cM M + cC C + cK (K_t + H), on ``saddle_layout``, and
         the diagonal of S (generalized_alpha's fast path).
@@ -284,9 +294,7 @@ class _BoomProblem:
         _, E = m.elements.elastic_forces(q_e, d["l"], jacobian=True)
         S8 = cM * d["M8"]
         if m.thermal:
-            inp = self.inputs
-            KT8 = m.elements.thermal_forces(q_e, d["l"], inp.T0, inp.T1, inp.T2, jacobian=True, scalar=True)[1]
-            S8 = S8 - cK * KT8
+            S8 = S8 - cK * self._thermal_matrix(d["l"])
         if m.moving:
             S8 = S8 + cC * d["C8"] + cK * d["K8"]
         E *= cK
