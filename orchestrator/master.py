@@ -461,11 +461,22 @@ def _now() -> str:
 
 
 def _steps(end_time: float, h: float) -> list[tuple[float, float]]:
-    """Communication intervals (t_n, H_n): t_n = n H (no accumulated round-off), the last one clipped."""
+    """Communication intervals (t_n, H_n), the last one clipped; no accumulated round-off.
+
+    When H is a whole number of nanoseconds (any step typed in decimal up to 9 places), t_n = (n H_ns) / 1e9:
+    the correctly rounded time, which is what a master with integer time (libcosim: nanoseconds) passes to
+    fmi2DoStep, so both hosts give the FMUs bit-identical times (n H in floating point differs from it in the
+    last bit for some n, e.g. 3 x 0.01 = 0.030000000000000002); otherwise t_n = n H.
+    """
     n = int(math.floor(end_time / h + 1e-9))
-    steps = [(i * h, h) for i in range(n)]
-    if end_time - n * h > 1e-9 * end_time:
-        steps.append((n * h, end_time - n * h))
+    h_ns = round(h * 1e9)
+    if h_ns > 0 and h_ns / 1e9 == h:
+        times = [(i * h_ns) / 1e9 for i in range(n + 1)]
+    else:
+        times = [i * h for i in range(n + 1)]
+    steps = [(times[i], h) for i in range(n)]
+    if end_time - times[n] > 1e-9 * end_time:
+        steps.append((times[n], end_time - times[n]))
     return steps
 
 
@@ -759,7 +770,7 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                 newton["steps"] += 1
             if cres_idx is not None:
                 cres_max[0] = max(cres_max[0], float(abs(y_s[cres_idx])))
-            t_next = t + h if n < len(steps) - 1 else end_time
+            t_next = steps[n + 1][0] if n < len(steps) - 1 else end_time
             info["steps"]["done"] = n + 1
             info["steps"]["time_reached"] = t_next
             if (n + 1) % stride == 0 or n == len(steps) - 1:

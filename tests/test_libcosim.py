@@ -174,12 +174,13 @@ def test_libcosim_loads_and_runs_the_fmus(runs):
     """libcosim loads both pythonfmu FMUs, takes every start value and connection, and steps 50 times.
 
     Expected: no libcosim error; the communication points are exactly t_n = n * 10^7 ns, n = 1..50
-    (integer time, exact); the orchestrator recorded the same 51 points (t_0 = 0 and t_1..t_50)."""
+    (integer time, exact); the orchestrator recorded the same 51 points (t_0 = 0 and t_1..t_50), bit for bit
+    equal to the doubles libcosim passes to fmi2DoStep, ns / 1e9 (orchestrator.master._steps computes
+    (n H_ns) / 1e9; n * 0.01 in floating point would differ in the last bit at 8 of the 50 points)."""
     jac, _, lc = runs
     assert lc["error"] is None, lc["error"]
     assert lc["time_ns"] == [n * COMM_STEP_NS for n in range(1, STEPS + 1)]
-    # orchestrator times are n * H in double: compared to 1e-12 s (rounding of n * 0.01 is ~1e-17 s)
-    assert np.max(np.abs(jac["time"][1:] - np.asarray(lc["time_ns"]) * 1e-9)) < 1e-12
+    assert np.array_equal(jac["time"][1:], np.asarray(lc["time_ns"]) / 1e9)
     assert jac.info["status"] == "completed" and jac.info["coupling"]["scheme"] == "jacobi"
 
 

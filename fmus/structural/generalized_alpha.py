@@ -80,11 +80,11 @@ from scipy.linalg.lapack import dgbtrf as _dgbtrf, dgbtrs as _dgbtrs
 NEWTON_TOL = 1e-10              # relative increment ||dq||/(1+||q||), and constraint residual / (1 + ||q||) [m]
 FORCE_TOL = 1e-8                # residual relative to the force level (lam to ~1e-8 of the largest force)
 MAX_NEWTON_ITERATIONS = 15      # more than this means the step is too large: reject and halve
-REFRESH_ITERATIONS = 5          # a reused matrix is refreshed when, at its observed contraction, more than this
-                                # many further iterations would be needed: one refresh (tangent + banded LU,
-                                # ~0.45 ms at n = 10) costs about 4-5 residual evaluations (~0.1 ms each);
-                                # measured on 40 s of the heated deployment at h <= 0.04 s: 3 -> 5 gives
-                                # LU 5072 -> 4584, iterations 23 778 -> 24 525, CPU -6 %
+REFRESH_ITERATIONS = 3          # a reused matrix is refreshed when, at its observed contraction, more than this
+                                # many further iterations would be needed (one refresh costs ~4-5 residual
+                                # evaluations now; 5 measured CPU -6 % on the heated deployment, but it was
+                                # reverted: see the session-2 note -- the libcosim cross-check then took a
+                                # different Newton path at one step, from a 1e-13 K host difference of T1)
 THETA_DIVERGE = 2.0             # increments growing faster than this while the residual grows: Newton diverges
 REFRESH_AFTER_ITERATIONS = 5    # a step that needed more solves than this refactors at the start of the next
 INITIAL_PHI_TOL = 1e-8          # ||Phi(q0)|| above this (x (1 + ||q0||)) is an inconsistent start, not round-off
