@@ -115,22 +115,20 @@ def section(rows, title, case):
     if costs:
         lines.append("Wall-time factor for one more digit (10x smaller tip error), log-log fit along each line: " +
                      "; ".join(costs) + ".")
-    rec = []
-    for key, values in VARIES:
-        ok = [r for r in rows[1:] if r["key"] == key and math.isfinite(_tip(r)) and _tip(r) < RECOMMEND_TOL]
-        if ok:
-            cheapest = min(ok, key=lambda r: r["wall_time"])
-            rec.append(f"{key} = {_g(cheapest['value'])}")
-        else:
-            rec.append(f"{key} = {_g(ref['value'].split(key + '=')[1].split(',')[0])} (reference; no coarser value "
-                       f"reaches {RECOMMEND_TOL:g})")
+    def cheapest(key, error):
+        """The fastest non-reference run of ``key`` whose error(row) is below RECOMMEND_TOL, or None."""
+        ok = [r for r in rows[1:] if r["key"] == key and math.isfinite(error(r)) and error(r) < RECOMMEND_TOL]
+        return min(ok, key=lambda r: r["wall_time"]) if ok else None
+
+    rec, amp = [], []
+    for key, _ in VARIES:
+        best = cheapest(key, _tip)
+        rec.append(f"{key} = {_g(best['value'])}" if best else
+                   f"{key} = {_g(ref['value'].split(key + '=')[1].split(',')[0])} (reference; no coarser value "
+                   f"reaches {RECOMMEND_TOL:g})")
+        best = cheapest(key, lambda r: r["err_tip_z_envelope"])
+        amp.append(f"{key} = {_g(best['value'])}" if best else f"{key}: none coarser than the reference")
     lines.append(f"Cheapest value per setting with tip error < {RECOMMEND_TOL:g}: " + "; ".join(rec) + ".")
-    amp = []
-    for key, values in VARIES:
-        ok = [r for r in rows[1:] if r["key"] == key and math.isfinite(r["err_tip_z_envelope"])
-              and r["err_tip_z_envelope"] < RECOMMEND_TOL]
-        amp.append(f"{key} = {_g(min(ok, key=lambda r: r['wall_time'])['value'])}" if ok else
-                   f"{key}: none coarser than the reference")
     lines.append(f"Cheapest value per setting with tip-z amplitude error < {RECOMMEND_TOL:g}: " + "; ".join(amp) + ".")
     lines.append("")
     return lines

@@ -136,31 +136,31 @@ def plan_study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]],
     return ref_point, others
 
 
-def _interp(t_ref, t, x):
-    return np.interp(t_ref, t, x)
-
-
-def _max_abs_diff(t_ref, x_ref, t, x) -> float:
+def _on_reference_grid(t_ref, x_ref, t, x):
+    """(reference, run) over the common time span on the reference grid, the run linearly interpolated onto
+    it; None when either is missing or the spans do not overlap."""
     if x_ref is None or x is None or len(t) == 0 or len(t_ref) == 0:
-        return float("nan")
+        return None
     span = (t_ref >= t[0] - 1e-12) & (t_ref <= t[-1] + 1e-12)
     if not span.any():
-        return float("nan")
-    return float(np.max(np.abs(_interp(t_ref[span], t, x) - x_ref[span])))
+        return None
+    return x_ref[span], np.interp(t_ref[span], t, x)
 
 
-def _envelope_diff(t_ref, x_ref, t, x) -> float:
-    """max_t |E_run(t) - E_ref(t)| with the running peak E(t) = max_{s <= t} |x(s)|, the run interpolated onto
-    the reference grid (common time span) as for the pointwise measure, so that a coarser recording does not
-    count as an amplitude error and the measure never exceeds the pointwise one."""
-    if x_ref is None or x is None or len(t) == 0 or len(t_ref) == 0:
+def _max_abs_diff(pair) -> float:
+    """max |run - reference| of an _on_reference_grid pair (NaN for None)."""
+    if pair is None:
         return float("nan")
-    span = (t_ref >= t[0] - 1e-12) & (t_ref <= t[-1] + 1e-12)
-    if not span.any():
+    return float(np.max(np.abs(pair[1] - pair[0])))
+
+
+def _running_peak_diff(pair) -> float:
+    """max_t |E_run(t) - E_ref(t)| with the running peak E(t) = max_{s <= t} |x(s)|, on the reference grid as
+    for the pointwise measure, so that a coarser recording does not count as an amplitude error and the
+    measure never exceeds the pointwise one (NaN for None)."""
+    if pair is None:
         return float("nan")
-    tr = t_ref[span]
-    e_ref = np.maximum.accumulate(np.abs(x_ref[span]))
-    e_run = np.maximum.accumulate(np.abs(_interp(tr, t, x)))
+    e_ref, e_run = (np.maximum.accumulate(np.abs(x)) for x in pair)
     return float(np.max(np.abs(e_run - e_ref)))
 
 
@@ -195,17 +195,19 @@ def compare(run, ref) -> dict[str, float]:
     out: dict[str, float] = {}
     for axis in ("z", "y"):
         name = f"tip_deflection_{axis}"
-        xr, x = col(ref, name), col(run, name)
-        diff = _max_abs_diff(t_ref, xr, t, x)
+        xr = col(ref, name)
+        pair = _on_reference_grid(t_ref, xr, t, col(run, name))
+        diff = _max_abs_diff(pair)
         peak = float(np.max(np.abs(xr))) if xr is not None and len(xr) else float("nan")
         out[f"abs_tip_{axis}"] = diff
         out[f"err_tip_{axis}"] = diff / peak if peak > TIP_PEAK_FLOOR else float("nan")
         if axis == "z":
-            env = _envelope_diff(t_ref, xr, t, x)
+            env = _running_peak_diff(pair)
             out["err_tip_z_envelope"] = env / peak if peak > TIP_PEAK_FLOOR else float("nan")
-    out["err_hub_attitude"] = _max_abs_diff(t_ref, col(ref, "hub_attitude_angle"), t, col(run, "hub_attitude_angle"))
+    out["err_hub_attitude"] = _max_abs_diff(_on_reference_grid(t_ref, col(ref, "hub_attitude_angle"), t,
+                                                               col(run, "hub_attitude_angle")))
     n_ref, n_run = _tip_T1_name(ref), _tip_T1_name(run)
-    out["err_T1_tip"] = (_max_abs_diff(t_ref, col(ref, n_ref), t, col(run, n_run))
+    out["err_T1_tip"] = (_max_abs_diff(_on_reference_grid(t_ref, col(ref, n_ref), t, col(run, n_run)))
                          if n_ref and n_run else float("nan"))
     return out
 
