@@ -668,6 +668,10 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
         no_rollback = scheme != "iterative"
         midpoint = scene["run.input_hold"] == "midpoint"
         u_t_prev = u_s_prev = T_old = None
+
+        def to_midpoint(u, u_prev):
+            """u_n + (u_n - u_{n-1})/2, the value at the step's middle; u_n on the first step (no history)."""
+            return u if u_prev is None else 1.5 * u - 0.5 * u_prev
         last_json = time.perf_counter()
         perf = time.perf_counter
         t_getset[0] = 0.0                  # count the loop's get/set only
@@ -682,10 +686,9 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                 extra = ()
             elif scheme == "jacobi":
                 u_t, u_s = y_s[idx_s2t], y_t[idx_t2s]
-                if midpoint and n > 0:
-                    u_t = 1.5 * u_t - 0.5 * u_t_prev
-                    u_s = 1.5 * u_s - 0.5 * u_s_prev
-                u_t_prev, u_s_prev = y_s[idx_s2t], y_t[idx_t2s]
+                if midpoint:
+                    u_t, u_t_prev = to_midpoint(u_t, u_t_prev), u_t
+                    u_s, u_s_prev = to_midpoint(u_s, u_s_prev), u_s
                 t_in.set(u_t)
                 s_in.set(u_s)
                 current["role"] = THERMAL
@@ -699,7 +702,7 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
             elif scheme == "gauss-seidel":
                 u_t = y_s[idx_s2t]
                 if midpoint:
-                    u_t, u_t_prev = (1.5 * u_t - 0.5 * u_t_prev if n > 0 else u_t), u_t
+                    u_t, u_t_prev = to_midpoint(u_t, u_t_prev), u_t
                     T_old = y_t[idx_t2s]
                 t_in.set(u_t)
                 current["role"] = THERMAL
@@ -720,7 +723,7 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                 rz_old, T_old = y_s[idx_s2t], y_t[idx_t2s]
                 u_t = rz_old
                 if midpoint:
-                    u_t, u_t_prev = (1.5 * u_t - 0.5 * u_t_prev if n > 0 else u_t), u_t
+                    u_t, u_t_prev = to_midpoint(u_t, u_t_prev), u_t
                 t_in.set(u_t)
                 c0 = perf(); t_step_call(ct, t, h, False); t_step[THERMAL] += perf() - c0
                 y_t = get_t()
