@@ -446,6 +446,7 @@ class BoomStructure:
         self.integrator = GeneralizedAlpha(c.spectral_radius, tol=c.newton_tolerance,
                                            max_iterations=c.max_newton_iterations)
         self._block_patterns = {}
+        self._error_scale_parts = None      # (fixed, slope) arrays of error_scale, built on first use
         self.problem = _BoomProblem(self)
 
     # ---- helpers
@@ -752,15 +753,18 @@ class BoomStructure:
         half-size (the stiff cross-section modes then count only by what they move a point of the wall);
         hub: the axis points 1, the directions u and v the hub radius (a point on its rim).
         """
-        n = self.config.elements
-        l = self.length(t)[0] / n
-        c = self.config
-        half = c.radius if c.section == "tube" else 0.5 * max(c.width, c.height)
-        node = np.repeat([1.0, 4.0 * l / 27.0, half, half], 3)
-        w = np.tile(node, n + 1)
-        if self.hub_free:
-            w = np.concatenate([np.repeat([1.0, 1.0, c.hub_radius, c.hub_radius], 3), w])
-        return w
+        if self._error_scale_parts is None:       # the fixed lever arms, and where the slopes r_x sit
+            n, c = self.config.elements, self.config
+            half = c.radius if c.section == "tube" else 0.5 * max(c.width, c.height)
+            fixed = np.tile(np.repeat([1.0, 0.0, half, half], 3), n + 1)
+            slope = np.tile(np.repeat([0.0, 1.0, 0.0, 0.0], 3), n + 1)
+            if self.hub_free:
+                fixed = np.concatenate([np.repeat([1.0, 1.0, c.hub_radius, c.hub_radius], 3), fixed])
+                slope = np.concatenate([np.zeros(12), slope])
+            self._error_scale_parts = (fixed, slope)
+        fixed, slope = self._error_scale_parts
+        l = self.length(t)[0] / self.config.elements
+        return fixed + (4.0 * l / 27.0) * slope
 
     # ---- outputs
     def hub_coordinates(self, state):
