@@ -28,14 +28,7 @@ from orchestrator.scene import default_scene       # noqa: E402
 ELEMENTS = 2
 
 
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("cache")
-
-
-@pytest.fixture(autouse=True)
-def _cache_env(cache, monkeypatch):
-    monkeypatch.setenv("BOOMSIM_CACHE", str(cache))
+pytestmark = pytest.mark.usefixtures("private_cache")    # BOOMSIM_CACHE: the module's cache (conftest)
 
 
 @pytest.mark.integration

@@ -27,15 +27,7 @@ from orchestrator.results import Results        # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def shared_cache(tmp_path_factory):
-    """One cache for the module (identical FMU binaries mapped once in-process; see fmu_cache)."""
-    return tmp_path_factory.mktemp("cache")
-
-
-@pytest.fixture(autouse=True)
-def _private_cache(shared_cache, monkeypatch):
-    monkeypatch.setenv("BOOMSIM_CACHE", str(shared_cache))
+pytestmark = pytest.mark.usefixtures("private_cache")    # BOOMSIM_CACHE: the module's cache (conftest)
 
 
 @pytest.fixture(scope="module")

@@ -196,16 +196,7 @@ fmu = "{structure}"
 """))
 
 
-@pytest.fixture(scope="module")
-def shared_cache(tmp_path_factory):
-    """One cache for the module, never ~/.cache.  Shared on purpose: identical FMU binaries are then
-    mapped once in this process (see orchestrator.fmu_cache on pythonfmu's exit-time heap bug)."""
-    return tmp_path_factory.mktemp("cache")
-
-
-@pytest.fixture(autouse=True)
-def _private_cache(shared_cache, monkeypatch):
-    monkeypatch.setenv("BOOMSIM_CACHE", str(shared_cache))
+pytestmark = pytest.mark.usefixtures("private_cache")    # BOOMSIM_CACHE: the module's cache (conftest)
 
 
 @pytest.fixture(scope="module")
