@@ -304,23 +304,23 @@ class BoomFmuBase(Fmi2Slave):
                 self._batch_plans[key] = plan
         return plan
 
+    def _batched_get(self, kind, flat_name, fallback, vrs):
+        """Outputs only: one gather from the flat array ``flat_name``; anything else: pythonfmu's path."""
+        plan = self._batch_plan(kind, vrs)
+        if plan is None:
+            return fallback(self, vrs)
+        self._ensure_model()
+        return getattr(self, flat_name)[plan].tolist()
+
     @_fmi_entry
     def get_real(self, vrs):
-        """fmi2GetReal. Outputs only: one gather from the flat array; anything else: pythonfmu's per-variable path."""
-        plan = self._batch_plan("real_out", vrs)
-        if plan is None:
-            return Fmi2Slave.get_real(self, vrs)
-        self._ensure_model()
-        return self._real_out[plan].tolist()
+        """fmi2GetReal, batched (_batched_get)."""
+        return self._batched_get("real_out", "_real_out", Fmi2Slave.get_real, vrs)
 
     @_fmi_entry
     def get_integer(self, vrs):
         """fmi2GetInteger, batched like get_real."""
-        plan = self._batch_plan("int_out", vrs)
-        if plan is None:
-            return Fmi2Slave.get_integer(self, vrs)
-        self._ensure_model()
-        return self._int_out[plan].tolist()
+        return self._batched_get("int_out", "_int_out", Fmi2Slave.get_integer, vrs)
 
     @_fmi_entry
     def set_real(self, vrs, values):
