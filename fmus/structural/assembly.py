@@ -195,10 +195,27 @@ class _BoomProblem:
         # joint's position rows r_1 - (r_i + r_j)/2 - R u; the other constraints are scalar products
         N, r = model.n_coords, (6 if model.hub_free else 0)
         self.rotating_triples = np.concatenate([np.arange(N).reshape(-1, 3), N + r + np.arange(3)[None, :]])
-        self.inputs: StructuralInputs | None = None
         self._t_cache = None
         self._kt_cache = None      # (key, KT8): the thermal matrix of the current temperatures and length
         self._spin_cache = None
+        self.inputs: StructuralInputs | None = None
+
+    # ---- inputs (held over a communication step) and what the Newton loop derives from them
+    @property
+    def inputs(self) -> StructuralInputs | None:
+        return self._inputs
+
+    @inputs.setter
+    def inputs(self, inputs: StructuralInputs | None):
+        """Set the held inputs; their temperature key and whether a hub torque acts are derived here, once
+        per communication step, not in every residual evaluation (they cost ~30 us per residual there)."""
+        self._inputs = inputs
+        if inputs is None:
+            self._temperature_key = None
+            self._hub_torque_on = False
+            return
+        self._temperature_key = tuple(np.asarray(T, dtype=float).tobytes() for T in (inputs.T0, inputs.T1, inputs.T2))
+        self._hub_torque_on = bool(np.any(inputs.hub_torque))
 
     # ---- time-dependent data (length and the inertia matrices), cached per time
     def _at(self, t):
@@ -208,11 +225,16 @@ class _BoomProblem:
         L, L_d, L_dd = m.length(t)
         n = m.config.elements
         l, l_d, l_dd = L / n, L_d / n, L_dd / n
+        key = (l, l_d, l_dd)
+        if self._t_cache is not None and self._t_cache[2] == key:
+            # the same length, rate and acceleration (before or after the deployment): the same matrices
+            self._t_cache = (t, self._t_cache[1], key)
+            return self._t_cache[1]
         M8, C8, K8 = m.elements.inertia_matrices(l, l_d, l_dd, scalar=True)
         if not m.moving:
             C8 = K8 = None
         data = _TimeData(m, l, M8, C8, K8)
-        self._t_cache = (t, data)
+        self._t_cache = (t, data, key)
         return data
 
     def mass(self, t):
@@ -259,7 +281,7 @@ class _BoomProblem:
             Q_e = Q_e + inert.reshape(n, 24)
         f = self._scatter(Q_e)
         f[m.tip_slice] -= inp.tip_force
-        if m.hub_free and np.any(inp.hub_torque):
+        if m.hub_free and self._hub_torque_on:
             f[:12] -= rigid_hub.torque_generalized_force(q[:12], inp.hub_torque, m.config.hub_height)
         K_t = C_t = None
         if jacobian:
@@ -273,9 +295,10 @@ class _BoomProblem:
 
     def _thermal_matrix(self, l):
         """KT8 of the current inputs at element length l, computed once per (temperatures, l): Q_T is linear
-        in q (ancf_beam.thermal_matrix), and the temperatures are held over a communication step."""
+        in q (ancf_beam.thermal_matrix), and the temperatures are held over a communication step (their key is
+        taken when the inputs are set; arrays changed in place afterwards need the inputs set again)."""
         inp = self.inputs
-        key = (l,) + tuple(np.asarray(T, dtype=float).tobytes() for T in (inp.T0, inp.T1, inp.T2))
+        key = (l, self._temperature_key)
         if self._kt_cache is None or self._kt_cache[0] != key:
             self._kt_cache = (key, self.m.elements.thermal_matrix(l, inp.T0, inp.T1, inp.T2))
         return self._kt_cache[1]

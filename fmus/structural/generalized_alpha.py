@@ -286,8 +286,13 @@ class SaddleLayout:
         self.csr_indptr = np.searchsorted(pr[self.csr_index], np.arange(N + 1)).astype(np.int32)
         g = (rows >= n) & (cols < n)                  # the Phi_q block, for the equilibration
         self.g_index = np.flatnonzero(g)
-        self.g_rows = rows[g] - n
-        self.g_cols = cols[g]
+        self.g_index = self.g_index[np.argsort(rows[self.g_index], kind="stable")]    # grouped by row
+        self.g_rows = rows[self.g_index] - n
+        self.g_cols = cols[self.g_index]
+        # row groups for one maximum.reduceat instead of the (10x slower) unbuffered maximum.at
+        starts = np.flatnonzero(np.r_[True, self.g_rows[1:] != self.g_rows[:-1]]) if self.g_rows.size else \
+            np.zeros(0, dtype=np.int64)
+        self.g_groups = (starts, self.g_rows[starts])
 
 
 class _BandedFactorization:
@@ -303,7 +308,7 @@ class _BandedFactorization:
         data = np.asarray(values, dtype=float)
         self.diag_S = diag_S
         if equilibrate:
-            d = _equilibration(diag_S, m, layout.g_rows, layout.g_cols, data[layout.g_index])
+            d = _equilibration(diag_S, m, layout.g_rows, layout.g_cols, data[layout.g_index], layout.g_groups)
             data = data * d[layout.rows] * d[layout.cols]
         else:
             d = np.ones(N)
@@ -336,16 +341,22 @@ class _BandedFactorization:
         return x
 
 
-def _equilibration(diag_S, m, g_rows, g_cols, g_vals):
+def _equilibration(diag_S, m, g_rows, g_cols, g_vals, groups=None):
     """Symmetric scaling d (n + m,) of [[S, G^T], [G, 0]]: 1/sqrt|S_ii| on the coordinates (floored), then
-    1 / (row max of |G| d) on the constraints; G given by its entries (g_rows, g_cols, g_vals)."""
+    1 / (row max of |G| d) on the constraints; G given by its entries (g_rows, g_cols, g_vals).
+
+    ``groups`` (starts, rows), optional: the entries are sorted by row, and each row's run starts at ``starts``
+    (SaddleLayout.g_groups); the row maxima are then one reduceat."""
     n = len(diag_S)
     adiag = np.abs(diag_S)
     floor = max(DIAG_FLOOR, np.finfo(float).eps * (adiag.max() if n else 1.0) * 1e-3)
     d = np.empty(n + m)
     d[:n] = 1.0 / np.sqrt(np.maximum(adiag, floor))
     gmax = np.zeros(m)
-    if m:
+    if m and groups is not None:
+        if groups[0].size:
+            gmax[groups[1]] = np.maximum.reduceat(np.abs(g_vals) * d[:n][g_cols], groups[0])
+    elif m:
         np.maximum.at(gmax, g_rows, np.abs(g_vals) * d[:n][g_cols])
     d[n:] = 1.0 / np.where(gmax > 0.0, gmax, 1.0)
     return d
