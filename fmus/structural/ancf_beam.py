@@ -668,6 +668,16 @@ class AncfBeamElements:
         per element length.  Arguments as thermal_forces; raises ValueError for a bad temperature array.
         """
         l = _check_length(l)
+        B0, B1, B2 = self.thermal_matrix_parts(T0, T1, T2)
+        return l * B0 + B1 + B2 / l
+
+    def thermal_matrix_parts(self, T0, T1, T2):
+        """(B0, B1, B2), each (n, 8, 8), with KT8(l) = l B0 + B1 + B2 / l (``thermal_matrix``).
+
+        The length enters KT8 only through the slope shape functions (l S_xi) and the 1/l of d/dx, so for
+        fixed temperatures the three parts are computed once and every new element length of a deployment
+        costs three scaled adds.  Raises ValueError for a bad temperature array.
+        """
         mat = self.material
         T = []
         for name, Tk in (("T0", T0), ("T1", T1), ("T2", T2)):
@@ -680,8 +690,8 @@ class AncfBeamElements:
         xi = self._xi_T[None, :, None]
         tau = (1.0 - xi) * Tn[:-1, None, :] + xi * Tn[1:, None, :]  # (n, MT, 3)
         tau = tau * (mat.youngs_modulus * mat.expansion_coefficient * self._w_T)[None, :, None]
-        PTP = self._PTP[0] + self._PTP[1] / l + self._PTP[2] / l**2    # (MT, 3, 8, 8)
-        return l * (tau.reshape(self.n, -1) @ PTP.reshape(-1, 64)).reshape(self.n, 8, 8)
+        tau = tau.reshape(self.n, -1)
+        return tuple((tau @ P.reshape(-1, 64)).reshape(self.n, 8, 8) for P in self._PTP)
 
     # ---------------------------------------------------------------------------- mass quadrature
     def material_points(self, q_e, qd_e, l, l_dot):

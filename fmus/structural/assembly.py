@@ -196,7 +196,8 @@ class _BoomProblem:
         N, r = model.n_coords, (6 if model.hub_free else 0)
         self.rotating_triples = np.concatenate([np.arange(N).reshape(-1, 3), N + r + np.arange(3)[None, :]])
         self._t_cache = None
-        self._kt_cache = None      # (key, KT8): the thermal matrix of the current temperatures and length
+        self._kt_parts = None      # (temperature key, (B0, B1, B2)): KT8(l) = l B0 + B1 + B2 / l
+        self._kt_cache = None      # (l, KT8): the thermal matrix of the current temperatures at length l
         self._spin_cache = None
         self.inputs: StructuralInputs | None = None
 
@@ -298,9 +299,12 @@ class _BoomProblem:
         in q (ancf_beam.thermal_matrix), and the temperatures are held over a communication step (their key is
         taken when the inputs are set; arrays changed in place afterwards need the inputs set again)."""
         inp = self.inputs
-        key = (l, self._temperature_key)
-        if self._kt_cache is None or self._kt_cache[0] != key:
-            self._kt_cache = (key, self.m.elements.thermal_matrix(l, inp.T0, inp.T1, inp.T2))
+        if self._kt_parts is None or self._kt_parts[0] != self._temperature_key:
+            self._kt_parts = (self._temperature_key, self.m.elements.thermal_matrix_parts(inp.T0, inp.T1, inp.T2))
+            self._kt_cache = None
+        if self._kt_cache is None or self._kt_cache[0] != l:
+            B0, B1, B2 = self._kt_parts[1]
+            self._kt_cache = (l, l * B0 + B1 + B2 / l)       # = ancf_beam.thermal_matrix(l, T0, T1, T2)
         return self._kt_cache[1]
 
     def saddle_values(self, q, v, lam, t, cM, cC, cK):
@@ -677,8 +681,12 @@ class BoomStructure:
                 dx = sp.linalg.spsolve(A, -np.concatenate([r, Phi]))
                 q = q + dx[:nb]
                 lam = lam + dx[nb:]
-                if (np.linalg.norm(r) <= STATIC_TOL * scale
-                        and np.linalg.norm(dx[:nb]) < 1e-14 * (1 + np.linalg.norm(q))):
+                # converged when the increment is at round-off; the residual test alone cannot be reached
+                # for the 1 cm elements of a short start (EA/l x eps x |q| ~ 1e-9 N > 1e-12 P), where it
+                # would run all STATIC_MAX_ITER iterations on round-off (measured: 5 iterations suffice)
+                dq = np.linalg.norm(dx[:nb])
+                qn = 1.0 + np.linalg.norm(q)
+                if dq <= 1e-14 * qn or (np.linalg.norm(r) <= STATIC_TOL * scale and dq < 1e-12 * qn):
                     break
             return q, float(P_dir @ (q[tip] - q[0:3]))
 
