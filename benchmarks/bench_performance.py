@@ -11,6 +11,7 @@ gets a ``WARMUP_END_TIME`` warm-up run whose time is not reported.
 Usage::
 
     /tmp/venv/bin/python benchmarks/bench_performance.py --headline
+    /tmp/venv/bin/python benchmarks/bench_performance.py --headline --repeat 5    # min / median / max of 5
     /tmp/venv/bin/python benchmarks/bench_performance.py --elements 5,10,20,40 --elements-end-time 5
     /tmp/venv/bin/python benchmarks/bench_performance.py --durations 5,10,20
     /tmp/venv/bin/python benchmarks/bench_performance.py --elements 80 --elements-end-time 2
@@ -135,12 +136,19 @@ SPLIT_HEADER = ("| run | child wall [s] | setup [s] | loop [s] | structural do_s
                 "|---|---|---|---|---|---|---|---|---|")
 
 
-def headline(tmp: Path) -> None:
+def headline(tmp: Path, repeat: int = 1) -> None:
     warm_up(10, tmp)
-    r = run_scene(HEADLINE_END_TIME, 10, tmp / "headline")
+    runs = [run_scene(HEADLINE_END_TIME, 10, tmp / f"headline_{i}") for i in range(repeat)]
     print(f"\n### Headline: default scene (Fig. 7b), 0-{HEADLINE_END_TIME:g} s, 10 elements\n")
     print(SPLIT_HEADER)
-    print(_split_row("headline", r))
+    for i, r in enumerate(runs):
+        print(_split_row("headline" if repeat == 1 else f"headline {i + 1}/{repeat}", r))
+    if repeat > 1:
+        walls = sorted(r["child_wall"] for r in runs)
+        print(f"\nchild wall over {repeat} runs: min {walls[0]:.2f} s, median {float(np.median(walls)):.2f} s, "
+              f"max {walls[-1]:.2f} s (the spread is the machine's noise: same work, same Newton iterations "
+              f"{sorted({r['newton_total'] for r in runs})}); the line below is the median run.")
+    r = sorted(runs, key=lambda x: x["child_wall"])[(len(runs) - 1) // 2]
     fmi_master = (r["get_set"] + r["overhead"]) / r["loop"]
     print(f"\nchild wall {r['child_wall']:.1f} s vs target {HEADLINE_TARGET:g} s: "
           f"x{r['child_wall'] / HEADLINE_TARGET:.2f}; loop {r['loop']:.1f} s "
@@ -203,7 +211,9 @@ def _floats(text: str):
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--headline", action="store_true", help="the 100 s default scene once")
+    p.add_argument("--headline", action="store_true", help="the 100 s default scene")
+    p.add_argument("--repeat", type=int, default=1, metavar="N",
+                   help="run the headline N times and report min / median / max (default 1)")
     p.add_argument("--elements", metavar="N,N,...", help="element counts, e.g. 5,10,20,40,80")
     p.add_argument("--elements-end-time", type=float, default=ELEMENTS_END_TIME, metavar="T",
                    help=f"simulated time of the element sweep [s] (default {ELEMENTS_END_TIME:g})")
@@ -218,7 +228,7 @@ def main(argv=None) -> None:
     with tempfile.TemporaryDirectory(prefix="boomsim_perf_") as d:
         tmp = Path(d)
         if args.headline:
-            headline(tmp)
+            headline(tmp, max(1, args.repeat))
         if args.elements:
             elements_sweep([int(v) for v in _floats(args.elements)], args.elements_end_time, tmp)
         if args.durations:

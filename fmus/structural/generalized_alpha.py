@@ -31,9 +31,9 @@ boom mixes a 500 kg hub with 1e-11 kg m^2 gradient inertias.  LU with partial pi
 dgbtrf, cost linear in n) when the problem gives its matrix as values on a ``SaddleLayout`` with a banding
 order, else sparse (SuperLU); every solve's backward error is checked.
 
-Newton starts from a predictor that extrapolates smooth coordinates and holds stiff, numerically damped ones
-(``GeneralizedAlpha._predict``): on the assembled boom, extrapolating the 1e9 m/s^2 accelerations of the
-cross-section gradients made Newton fail.  Modified Newton keeps the LU across iterations and steps and
+Newton starts from the quadratic through the last three positions (``GeneralizedAlpha._predict``); it uses no
+accelerations: on the assembled boom, extrapolating the 1e9 m/s^2 accelerations of the cross-section
+gradients made Newton fail.  Modified Newton keeps the LU across iterations and steps and
 refreshes it when the observed contraction predicts more than REFRESH_ITERATIONS further iterations.  A
 problem with a body frame (``rotation``, ``rotating_triples``) has a reused LU turned with it (``_rotation``):
 the iteration matrix of a turned configuration is the turned matrix, and without this a spinning craft
@@ -94,8 +94,8 @@ ROUNDOFF_FACTOR = 10.0          # residual floor = this x eps x (1 + |q|) x (row
 EPS = np.finfo(float).eps
 NOISE_FACTOR = 100.0            # increments below this x eps x (1 + |q|), or below NOISE_TOL_FRACTION x tol x
 NOISE_TOL_FRACTION = 1e-2       # (1 + |q|), are noise: accepted without a contraction estimate
-PREDICTORS = ("auto", "secant", "position", "velocity", "extrapolate")
-PREDICTOR = "auto"              # Newton start: extrapolate smooth coordinates, hold stiff ones (see _predict)
+PREDICTORS = ("history", "auto", "secant", "position", "velocity", "extrapolate")
+PREDICTOR = "history"           # Newton start: quadratic through the last three positions ("auto" before that)
 EXTRAPOLATE_MIN_DALPHA = 0.05   # predictor uses da/dt = (acc - a)/((alpha_m - alpha_f) h) only when |alpha_m - alpha_f|
                                 # is at least this (rho_inf <~ 0.9); nearer 1 it would amplify noise in acc
 DIAG_FLOOR = 1e-300             # floor of |diagonal| in the equilibration (a coordinate with no mass/stiffness)
@@ -151,7 +151,8 @@ class NewtonFailure(RuntimeError):
 class AlphaState:
     """Integrator state at time t: coordinates q, velocities v, true accelerations a, auxiliary accelerations
     acc (Arnold-Bruls), Lagrange multipliers lam.  dq_last = q_n - q_{n-1} and h_last of the step that produced
-    it only seed the Newton predictor (None / 0 after initialize).  Plain numpy, picklable."""
+    it, and dq_prev = q_{n-1} - q_{n-2}, h_prev of the one before, only seed the Newton predictor (None / 0 after
+    initialize).  Plain numpy, picklable."""
 
     t: float
     q: np.ndarray
@@ -162,12 +163,14 @@ class AlphaState:
     dq_last: np.ndarray | None = None
     h_last: float = 0.0
     h_next: float = 0.0          # adaptive stepping: the step size proposed for the next step (0: none yet)
+    dq_prev: np.ndarray | None = None
+    h_prev: float = 0.0
 
     def copy(self) -> "AlphaState":
         """Deep copy."""
         return AlphaState(float(self.t), self.q.copy(), self.v.copy(), self.a.copy(), self.acc.copy(),
                           self.lam.copy(), None if self.dq_last is None else self.dq_last.copy(), self.h_last,
-                          self.h_next)
+                          self.h_next, None if self.dq_prev is None else self.dq_prev.copy(), self.h_prev)
 
 
 @dataclass
@@ -470,8 +473,9 @@ class GeneralizedAlpha:
     refresh_iterations : int
         Modified Newton refreshes (re-evaluates and refactors) the matrix when the observed contraction
         predicts more than this many further iterations, or when it does not contract.
-    predictor : {"auto", "secant", "position", "velocity", "extrapolate"}
-        Newton's starting point (see ``_predict``); "auto" is robust with stiff modes and O(h^3) on smooth ones.
+    predictor : {"history", "auto", "secant", "position", "velocity", "extrapolate"}
+        Newton's starting point (see ``_predict``); "history" and "auto" are robust with stiff modes, "history"
+        (the default) is O(h^3) in position on smooth motion without using the accelerations.
 
     Attributes
     ----------
@@ -700,7 +704,14 @@ class GeneralizedAlpha:
         a or v moves such a coordinate by metres and Newton then fails (observed on the assembled boom);
         holding the position is right for them.  Smooth coordinates want the O(h^3) extrapolation.
 
-        "auto" (default): per coordinate, the extrapolated step (below) where it agrees with the secant step
+        "history" (default): the quadratic through the last three accepted positions q_{n-2}, q_{n-1}, q_n,
+            evaluated at t_n + h ("auto" until two steps exist).  It uses positions only, so the stiff
+            coordinates' alternating accelerations do not enter; their position noise is amplified by at most
+            the Lagrange weights (7 for equal steps, <= 17 after a doubling).  On the 100 s Fig. 7(b) run it
+            starts Newton 3-30x closer than "auto" after the first seconds (the slaved cross-section
+            gradients are smooth in position, noisy in acceleration), which cut LU refreshes by 37 % for
+            10 % more iterations: 6-9 % less CPU time (benchmarks/bench_performance.py --headline).
+        "auto": per coordinate, the extrapolated step (below) where it agrees with the secant step
             (h/h_last) (q_n - q_{n-1}) to within the secant step's size, else no motion (dq = 0).
         "secant": the secant step; "position": q_{n+1} = q_n; "velocity": q_n + h v_n.
         "extrapolate": a_{n+1} = a_n + h da/dt with h da/dt ~ (acc_n - a_n)/(alpha_m - alpha_f) (acc_n
@@ -708,7 +719,14 @@ class GeneralizedAlpha:
         On the first step (no history) the secant step is h v_0.
         """
         am, af, beta = self.alpha_m, self.alpha_f, self.beta
-        if self.predictor in ("auto", "secant"):
+        if (self.predictor == "history" and state.dq_prev is not None and state.h_last > 0.0
+                and state.h_prev > 0.0):
+            # the quadratic through q_{n-2}, q_{n-1}, q_n (Newton's divided differences) evaluated at t_n + h
+            s1 = state.dq_last * (1.0 / state.h_last)
+            s2 = state.dq_prev * (1.0 / state.h_prev)
+            dq = h * s1 + (h * (h + state.h_last) / (state.h_last + state.h_prev)) * (s1 - s2)
+            return (dq - h * state.v - h * h * (0.5 - beta) * state.acc) / (h * h * beta)
+        if self.predictor in ("auto", "secant", "history"):
             if state.dq_last is None or state.h_last <= 0.0:
                 dq_sec = h * state.v                          # first step: the (projected) initial velocity
             else:
@@ -910,7 +928,8 @@ class GeneralizedAlpha:
                                 f"{info.reason}", t=state.t, h=h, reason=info.reason, info=info)
         if info.iterations > REFRESH_AFTER_ITERATIONS:
             self._cache = None        # slow convergence: start the next step with a fresh matrix
-        return AlphaState(float(t1), q, v, a, acc1, lam, q - state.q, h), info
+        return AlphaState(float(t1), q, v, a, acc1, lam, q - state.q, h,
+                          dq_prev=state.dq_last, h_prev=state.h_last), info
 
     # ------------------------------------------------------------------------------------------------------------
     def local_error(self, old: AlphaState, new: AlphaState, scale=None):
