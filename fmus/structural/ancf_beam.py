@@ -583,7 +583,7 @@ class AncfBeamElements:
         sigma = 0.5 * G @ A.T - self._c                            # (n, rows)
         return l, E, A, sigma
 
-    def elastic_forces(self, q_e, l, *, jacobian=True):
+    def elastic_forces(self, q_e, l, *, jacobian=True, linear8=None):
         """Generalised elastic forces Q0 + Q^nu of Eqs. (26)-(27) and their tangent.
 
         Parameters
@@ -594,6 +594,9 @@ class AncfBeamElements:
             Element length [m] (Q depends on it through r_x = N_xi q / l).
         jacobian : bool
             Also return dQ/dq.
+        linear8 : ndarray (n, 8, 8), optional
+            A translation-free linear force (linear8 (x) I3) q added to Q and its tangent, e.g. -KT8 of the
+            thermal force (``thermal_matrix``): one product instead of a second pass over the elements.
 
         Returns
         -------
@@ -604,6 +607,8 @@ class AncfBeamElements:
         """
         l, E, A, sigma = self._elastic_core(q_e, l)
         K8 = l * ((sigma * self._sgn) @ A).reshape(self.n, 8, 8)   # sum_r sgn sigma_r A_r
+        if linear8 is not None:
+            K8 += linear8
         Q = (K8 @ E).reshape(self.n, 24)
         if not jacobian:
             return Q, None

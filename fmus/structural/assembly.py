@@ -269,13 +269,10 @@ class _BoomProblem:
         n = m.config.elements
         d = self._at(t)
         q_e = q[m.dofs]
-        Q_e, dQ_e = m.elements.elastic_forces(q_e, d["l"], jacobian=jacobian)
         inp = self.inputs
-        if m.thermal:
-            KT8 = self._thermal_matrix(d["l"])
-            Q_e = Q_e - m.elements.apply_thermal_matrix(KT8, q_e)
-            if jacobian:
-                dQ_e = dQ_e - ancf_beam.expand_scalar(KT8)
+        # the thermal force -(KT8 (x) I3) q (Eq. 28, linear in q) rides along with the elastic one
+        Q_e, dQ_e = m.elements.elastic_forces(q_e, d["l"], jacobian=jacobian,
+                                              linear8=-self._thermal_matrix(d["l"]) if m.thermal else None)
         if m.moving:
             # moving-mesh inertia C v + K q element by element (8x8 factors), summed with Q before the scatter
             inert = d["C8"] @ v[m.dofs].reshape(n, 8, 3) + d["K8"] @ q_e.reshape(n, 8, 3)
