@@ -837,6 +837,7 @@ class GeneralizedAlpha:
         res_ratio = np.nan
         inc = np.inf
         R = np.empty(n + m)
+        F_last = None
         perf = time.perf_counter
         fast_residual = hasattr(problem, "constraint_residual")
         for k in range(self.max_iterations + 1):
@@ -866,7 +867,7 @@ class GeneralizedAlpha:
                 res = _amax(r / (self.force_tol * F + qscale * fac.floor_unit))
                 res_ratio = res / info.residual_norm if 0.0 < info.residual_norm < np.inf else np.nan
                 info.residual_norm = res
-                info.force_residual = _amax(r) / F if F > 0.0 else 0.0
+                F_last = F                        # info.force_residual is formed once, after the loop
                 info.constraint_norm = phi_norm
                 if k > 0 and inc <= self.tol and res <= 1.0 and phi_norm <= self.tol * qscale:
                     info.converged = True
@@ -921,6 +922,8 @@ class GeneralizedAlpha:
             dq_prev = dnorm
             q = q - dx[:n]
             lam = lam - dx[n:] * (1.0 / s)
+        if F_last is not None:
+            info.force_residual = _amax(r) / F_last if F_last > 0.0 else 0.0
         if not info.converged:
             self._cache = None
             info.iterations = k
