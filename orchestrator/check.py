@@ -37,8 +37,8 @@ from .errors import InputError
 from .scene import Scene
 
 CHECK_STEPS = 10          # communication steps run in each master (enough to exercise both exchanges)
-AGREEMENT_TOL = 1e-9      # m: the masters do the same arithmetic; the only difference is the time
-                          # representation (libcosim: integer ns), measured differences are ~1e-17 m
+AGREEMENT_TOL = 1e-9      # m: the masters do the same arithmetic on the same time points and step sizes;
+                          # measured: bit-identical (docs/libcosim.md); 1e-9 m is the acceptance level
 CHILD_TIMEOUT = 300.0     # s: a hung child (e.g. a GIL deadlock in an FMU) fails the check, not the shell
 REPO = Path(__file__).resolve().parents[1]
 _NODE = re.compile(r"^(T[012])\[(\d+)\]$")

@@ -467,6 +467,11 @@ def _steps(end_time: float, h: float) -> list[tuple[float, float]]:
     the correctly rounded time, which is what a master with integer time (libcosim: nanoseconds) passes to
     fmi2DoStep, so both hosts give the FMUs bit-identical times (n H in floating point differs from it in the
     last bit for some n, e.g. 3 x 0.01 = 0.030000000000000002); otherwise t_n = n H.
+
+    H_n = t_{n+1} - t_n in floating point (exact by Sterbenz's lemma), not H: then t_n + H_n == t_{n+1}, so an
+    FMU's own end time t + H lands on the next communication point, and it is what libcosim passes
+    (``to_double_duration(d, t)`` is defined so that t + d is preserved): e.g. H_3 = 0.009999999999999998 for
+    H = 0.01.  Passing H itself made the two hosts' results differ by ~1e-13 K from step 3 on.
     """
     n = int(math.floor(end_time / h + 1e-9))
     h_ns = round(h * 1e9)
@@ -474,7 +479,7 @@ def _steps(end_time: float, h: float) -> list[tuple[float, float]]:
         times = [(i * h_ns) / 1e9 for i in range(n + 1)]
     else:
         times = [i * h for i in range(n + 1)]
-    steps = [(times[i], h) for i in range(n)]
+    steps = [(times[i], times[i + 1] - times[i]) for i in range(n)]
     if end_time - times[n] > 1e-9 * end_time:
         steps.append((times[n], end_time - times[n]))
     return steps

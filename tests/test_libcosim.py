@@ -14,8 +14,11 @@ with ``boom.elements = 4``, ``run.end_time = 0.5`` s, ``run.communication_step =
 
 Same FMU files (the ones the orchestrator built and recorded in run.json), same start values (run.json
 ``fmus.<role>.start_values``), same connections (run.json ``connections``), same inputs at every step and
-the same Python kernels: the expected difference is round-off only (the one source of a difference is the
-communication-point time, an integer nanosecond count in libcosim and n * H in the orchestrator).
+the same Python kernels, and the same doubles for the communication points t_n = (n H_ns) / 1e9 and the step
+sizes H_n = t_{n+1} - t_n (libcosim's ``to_double_duration``; orchestrator.master._steps): the results must
+be bit-identical (``test_outputs_are_bit_identical``).  Until 2026-12-15 the orchestrator passed H itself,
+which differs from t_{n+1} - t_n in the last bit at most steps, and 28 output columns differed by up to 2.3e-10
+(first T1[4] at step 6).
 
 Both hosts run in child processes (this file is their entry point): the test process loads no FMU, so a
 different build of the same FMU loaded earlier in the session cannot be picked up (docs/fmus.md, module
@@ -232,6 +235,27 @@ def test_every_output_matches_orchestrator_jacobi(runs):
         compared += 1
     n = ELEMENTS + 1
     assert compared >= 3 * n + 3 * n, f"only {compared} columns compared"   # rz[k,i] and T0/T1/T2[k] at least
+
+
+@pytest.mark.integration
+def test_outputs_are_bit_identical(runs):
+    """Every output column, libcosim vs the orchestrator's Jacobi run, t_1..t_50: exactly equal.
+
+    Expected: identical arithmetic (module docstring: same FMU files, start values, inputs, communication
+    points and step sizes as doubles), so no round-off difference at all; the 1e-9 tolerances of the two tests
+    above are the brief's acceptance level, this test is the stronger statement that the two hosts drive the
+    FMUs identically.  Measured before the step sizes agreed: 28 columns differed, up to 2.3e-10."""
+    jac, _, lc = runs
+    assert lc["error"] is None, lc["error"]
+    differ = []
+    for col in jac:
+        if col == "time" or col in {"coupling_residual", "coupling_residual_rz", "coupling_iterations"}:
+            continue
+        kind = "integer" if col.rpartition(".")[2] in INTEGER_OUTPUTS else "real"
+        d = np.abs(_lc_column(lc, col, kind) - np.asarray(jac[col][1:], dtype=float))
+        if d.max() > 0.0:
+            differ.append(f"{col} (max {d.max():.3e} from step {int(np.flatnonzero(d > 0)[0]) + 1})")
+    assert not differ, f"{len(differ)} columns differ: " + ", ".join(differ[:8])
 
 
 if __name__ == "__main__":                               # child-process entry point (see module docstring)

@@ -608,6 +608,21 @@ def test_output_step_and_clipped_last_step(tmp_path, toys):
     assert np.max(np.abs(node_columns(res, "rz")[:-1] - x[::2])) < 1e-14
 
 
+@pytest.mark.parametrize("H, end", [(0.01, 100.0), (0.04, 100.0), (0.05, 0.52), (1.0 / 3.0, 10.0)])
+def test_step_sizes_land_on_the_next_communication_point(H, end):
+    """master._steps: t_n + H_n == t_{n+1} exactly for every step (the step size passed to fmi2DoStep is the
+    floating-point difference of the communication points, as libcosim passes it, not H itself), the points
+    are the correctly rounded (n H_ns) / 1e9 when H is a whole number of nanoseconds, and the last step
+    ends at end_time.  Source: exact arithmetic (Sterbenz: t_{n+1} - t_n is exact for t_{n+1} <= 2 t_n)."""
+    steps = master._steps(end, H)
+    t_next = [t for t, _ in steps[1:]] + [end]
+    assert all(t + h == tn for (t, h), tn in zip(steps, t_next))
+    h_ns = round(H * 1e9)
+    if h_ns / 1e9 == H:
+        assert [t for t, _ in steps] == [(i * h_ns) / 1e9 for i in range(len(steps))]
+        assert sum(h != H for _, h in steps) > 0      # the sizes do differ from H in the last bit
+
+
 # ------------------------------------------------------------------------------------------------
 # Integration: the project's FMUs, built on demand into a private cache (skipped until they build)
 # ------------------------------------------------------------------------------------------------
