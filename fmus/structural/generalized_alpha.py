@@ -81,10 +81,10 @@ NEWTON_TOL = 1e-10              # relative increment ||dq||/(1+||q||), and const
 FORCE_TOL = 1e-8                # residual relative to the force level (lam to ~1e-8 of the largest force)
 MAX_NEWTON_ITERATIONS = 15      # more than this means the step is too large: reject and halve
 REFRESH_ITERATIONS = 3          # a reused matrix is refreshed when, at its observed contraction, more than this
-                                # many further iterations would be needed (one refresh costs ~4-5 residual
-                                # evaluations now; 5 measured CPU -6 % on the heated deployment, but it was
-                                # reverted: see the session-2 note -- the libcosim cross-check then took a
-                                # different Newton path at one step, from a 1e-13 K host difference of T1)
+                                # many further iterations would be needed (one refresh costs ~2.5 iterations).
+                                # With the "history" predictor, 2 / 3 / 4 / 5 gave 27104 / 31181 / 32706 / 33366
+                                # iterations and 6204 / 4882 / 4428 / 4118 refreshes on the 100 s headline run:
+                                # the same cost to within 3 %, so 3 stays
 THETA_DIVERGE = 2.0             # increments growing faster than this while the residual grows: Newton diverges
 REFRESH_AFTER_ITERATIONS = 5    # a step that needed more solves than this refactors at the start of the next
 INITIAL_PHI_TOL = 1e-8          # ||Phi(q0)|| above this (x (1 + ||q0||)) is an inconsistent start, not round-off
