@@ -145,10 +145,13 @@ def test_ten_times_larger_steps(heated_hard_start):
     assert np.max(np.abs(_col(res, "tip_deflection_z") - z_fine)) < 0.2 * peak
 
 
-@pytest.mark.xfail(strict=True, reason="measured: with fixed structural steps (solver.step_tolerance = 0) of "
-                   "solver.time_step = run.communication_step = 0.1 s the structural FMU fails at t = 16.8 s: "
-                   "generalized-alpha halves the step down to h_min = 9.77e-5 s, 'Newton diverges' -> "
-                   "SimulationError.  Adaptive steps (the default, previous test) pass.")
+@pytest.mark.xfail(strict=True, reason="measured (2026-12-15, history predictor): with fixed structural steps "
+                   "(solver.step_tolerance = 0) of solver.time_step = run.communication_step = 0.1 s the run "
+                   "completes, but 8.9 % of the step attempts are Newton failures halved between 1.3 and ~3 s "
+                   "(check: <= 5 %), and tip z is 149 % of its peak away from the adaptive run (check: 20 %): at "
+                   "omega h = 41 fixed steps damp the start transient instead of resolving it.  (With the "
+                   "former 'auto' predictor Newton diverged down to h_min at t = 16.8 s.)  Adaptive steps "
+                   "(the default, previous test) pass.")
 def test_ten_times_larger_fixed_steps(heated_hard_start):
     """The run that failed before the adaptive steps: h = H = 0.1 s (10x the former defaults), fixed structural
     steps (solver.step_tolerance = 0) and the constant hold: the plain scheme at omega h = 41 for the 0.1 m
