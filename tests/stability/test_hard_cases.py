@@ -249,8 +249,12 @@ def test_thermal_shock_10x_flux_sun_switched_on_mid_deployment():
     Expected: checks (i)-(iv); before 20 s no solar load: T1 = 0 exactly and the tip T0 (a material point
     deployed at t = 0, far (>> the 1 cm conduction length sqrt(k t/(rho c))) from the root) follows
     radiative_cooling (closed form): cooling within 3 % of the closed-form drop
-    (measured 1.5 % faster, 0.020 K of 1.28 K, while deploying; the fixed boom of the shadowed test matches
-    to 1e-3 K: NOT explained here, possibly the moving-mesh K_c coupling of the tip node); after the switch-on the tip T0 rises by the uniform-wall ODE
+    (measured at 20 s: 1.2778 K vs 1.2638 K, 1.1 % faster; the fixed boom of the shadowed test matches to
+    1e-3 K).  The difference is the mesh, explained 2026-12-15: while deploying, material passes the nodes at
+    (1 - xi) L_dot coming from the root, newer and warmer, and the coarse-mesh Galerkin advection (K_c with the
+    consistent C_T of Eq. 38) undershoots at the tip: 1.1 / 1.5 / 0.4 % too much cooling at n = 10 / 20 / 40,
+    while a lumped C_T (scratch run) errs the other way by numerical diffusion, -2.2 / -0.74 / -0.15 %; both
+    vanish under refinement.  After the switch-on the tip T0 rises by the uniform-wall ODE
     rho c h dT/dt = alpha_s S/pi - sigma eps T^4 with S = S0 cos(80 deg) (Eq. 33 for the straight boom),
     integrated over 20-24 s: rise within 10 % (the deflection tilts r_z: S = S0 (cos b + sin b w'), and
     the thermal bending towards -z reaches |w'| ~ 1.5 |z|/L ~ 8e-3 at the tip, i.e. up to -4.5 % of the
