@@ -155,6 +155,9 @@ CATALOGUE: dict[str, Parameter] = {p.name: p for p in (
     Parameter("hub.radius", 1.5, "m", "Hub radius (section 4)"),
     Parameter("hub.height", 2.0, "m", "Hub height (section 4)"),
     Parameter("hub.spin_rate_rpm", 0.0, "rpm", "Initial spin rate of the hub about its axis (Figs. 6-9: 0 or 3)"),
+    Parameter("hub.spin_start", "rigid", "-", "Spinning start: rigid (the unstretched boom released at the spin, the "
+              "paper's) or steady (the centrifugally stretched equilibrium; needs boom.initial_tip_deflection = 0)",
+              choices=("rigid", "steady")),
     Parameter("heating.solar_flux", 1350.0, "W/m2", "Solar heat flux S0 (Table 1)"),
     Parameter("heating.incidence_deg", 0.0, "deg",
               "Signed solar incidence angle beta from the -z axis (Figs. 7, 10: 0 or 80)"),

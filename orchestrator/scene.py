@@ -32,6 +32,7 @@ from .errors import InputError, SceneError
 COUPLING_SCHEMES = ("jacobi", "gauss-seidel", "iterative")
 INPUT_HOLDS = ("constant", "midpoint")
 HUB_MODES = ("clamped", "free", "spin-driven")
+SPIN_STARTS = ("rigid", "steady")
 HEATING_MODES = ("off", "coupled", "one-way", "prescribed")
 SECTION_SHAPES = ("tube", "rectangle")
 ROOT_JOINTS = ("paper", "clamped-section")
@@ -144,6 +145,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "height": _K(float, 2.0, _pos, "> 0", "m", "hub height L-bar"),
         "spin_rate_rpm": _K(float, 0.0, _finite, "finite", "rpm",
                             "initial (free) or driven spin rate (section 4: 0 or 3)"),
+        "spin_start": _K(str, "rigid", _choice(SPIN_STARTS), "", "",
+                         "spinning start: rigid (the unstretched boom released at the spin, the paper's) | "
+                         "steady (the centrifugally stretched equilibrium; needs boom.initial_tip_deflection = 0)"),
     },
     "heating": {
         "solar_flux": _K(float, 1350.0, _nonneg, ">= 0", "W/m2", "solar flux S0"),

@@ -157,7 +157,7 @@ def test_angular_momentum_has_an_order_two_startup_offset_then_is_conserved(spin
     O(h) start-up transient of generalized-alpha (acc_0 = a_0; generalized_alpha.py docstring) needs to die
     out, and stays.  (The integrator's perturbed start, initialize(h_start=dt), is meant to remove that
     transient, but on the boom its first step is rejected four times, so it is not a usable check here;
-    see the benchmark.)  Asserts: (a) after the start-up, |H(t) - H(5 s)| / |H0| < 1e-8 for 5 <= t <= 100 s
+    see the benchmark.  Starting on the steady spin instead removes it: next tests, 1.3e-9 over 0-100 s.)  Asserts: (a) after the start-up, |H(t) - H(5 s)| / |H0| < 1e-8 for 5 <= t <= 100 s
     (conservation to 1e-8; measured 1.3e-9); (b) the offset is second order: log2 of offset(0.02) /
     offset(0.01) at t = 5 s within 2 +- 0.2 (measured 2.00; the dt = 0.02 run covers the first 5 s only);
     (c) at the default dt = 0.01 the whole error stays below 1e-6 |H0| (measured 5.85e-7)."""
@@ -171,6 +171,70 @@ def test_angular_momentum_has_an_order_two_startup_offset_then_is_conserved(spin
     offset_coarse = np.linalg.norm(coarse["H"][-1] - coarse["H"][0]) / H0
     assert abs(np.log2(offset_coarse / offset_fine) - 2.0) < 0.2
     assert np.max(np.linalg.norm(H - H[0], axis=1)) / H0 < 1e-6
+
+
+def _steady_spin_config(spin_rate=SPIN_3RPM, **kw):
+    """The spinning-run craft (7.5 m boom, free hub, 3 rpm, no heat) started on its steady spin."""
+    return StructuralConfig(initial_length=7.5, deployment=False, hub="free", spin_rate=spin_rate,
+                            thermal_loads=False, initial_tip_deflection=0.0, spin_start="steady", **kw)
+
+
+@pytest.mark.parametrize("rpm, tol", [(3.0, 1e-5), (30.0, 1e-3)])
+def test_steady_spin_start_is_the_centrifugally_stretched_boom(rpm, tol):
+    """spin_start = "steady": the boom's relative equilibrium (BoomStructure._steady_spin_shape).
+    Expected (closed form, linear elastic rod spinning about the craft's centre of mass c): axial force
+    N(s) = Omega^2 (m_tip r_L + rho A (r_L^2 - r(s)^2) / 2), r(s) = r_0 + s the distance from the spin axis, so
+    the elongation is int_0^L N / (E A) ds (6.33e-6 m at 3 rpm).  The model's tip-minus-root displacement along
+    the boom axis must match to 1e-5 relative at 3 rpm (measured 6.6e-7: the cubic elements represent the
+    quadratic strain) and 1e-3 at 30 rpm (measured 5.7e-5: Green strain vs the linear closed form); the boom
+    stays straight (lateral tip offset < 1e-12 m) and the root does not move."""
+    cfg = _steady_spin_config(rpm * 2.0 * np.pi / 60.0, time_step=0.01, step_tolerance=0.0)
+    model = BoomStructure(cfg)
+    q = model.initial_state().alpha.q
+    n, L = cfg.elements, cfg.initial_length
+    qh, qb = q[:12], q[model.beam_slice]
+    root, u, v, _ = model._root_frame(qh)
+    ref = model.mesh.reference_configuration(L, root=root, axis=u, y_axis=v)
+    c = model._mass_centre(ref, qh, L)
+    tip_d, root_d = qb[12 * n:12 * n + 3] - ref[12 * n:12 * n + 3], qb[0:3] - ref[0:3]
+    r0 = float(u @ (root - c))
+    s = np.linspace(0.0, L, 20001)
+    EA, rhoA = cfg.youngs_modulus * model.section.A, cfg.density * model.section.A
+    N = cfg.spin_rate**2 * (cfg.tip_mass * (r0 + L) + rhoA * ((r0 + L) ** 2 - (r0 + s) ** 2) / 2.0)
+    expected = np.trapezoid(N / EA, s)
+    assert float(u @ (tip_d - root_d)) == pytest.approx(expected, rel=tol)
+    assert np.linalg.norm(tip_d - (u @ tip_d) * u) < 1e-12 and np.linalg.norm(root_d) < 1e-12
+
+
+def test_steady_spin_start_conserves_momentum_over_100_s():
+    """spin_start = "steady" (the relative equilibrium, plus acc_0 = a_0 + (alpha_m - alpha_f) h (omega x a_0),
+    AlphaState.jerk), free hub at 3 rpm with the fixed 7.5 m boom, 100 s at the fixed dt = 0.01 s.
+    Expected: a free body conserves P and H (no external load); the discrete scheme conserves P exactly (see
+    the linear-momentum test) and, started on the steady spin, has no start-up transient to turn into the
+    O(h^2) offset of the released start (5.8e-7, previous test).  Assert |P - P0| / |P0| < 1e-8 and
+    |H(t) - H0| / |H0| < 1e-8 for every second of 0-100 s (the issue's bound); measured 4.4e-11 and 1.3e-9
+    (a slow drift, 1.3e-11 /s; without the jerk start the offset is 6.1e-8, with neither 5.8e-7)."""
+    model = BoomStructure(_steady_spin_config(time_step=0.01, step_tolerance=0.0))
+    state = model.initial_state()
+    inputs = neutral_inputs(model.config.elements)
+    P0, H0 = model.momentum(state)
+    dP, dH = [], []
+    for t in np.arange(1.0, LONG_RUN + 1e-9, 1.0):
+        state = model.advance(state, t, inputs)
+        P, H = model.momentum(state)
+        dP.append(np.linalg.norm(P - P0) / np.linalg.norm(P0))
+        dH.append(np.linalg.norm(H - H0) / np.linalg.norm(H0))
+    assert max(dP) < 1e-8
+    assert max(dH) < 1e-8
+
+
+def test_spin_start_is_validated():
+    """An unknown spin_start, and "steady" with an initial tip deflection (the equilibrium has none), are
+    rejected with the scene key named."""
+    with pytest.raises(ValueError, match="hub.spin_start must be one of"):
+        StructuralConfig(spin_start="spinning")
+    with pytest.raises(ValueError, match="boom.initial_tip_deflection = 0"):
+        StructuralConfig(spin_start="steady", initial_tip_deflection=1e-3)
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -33,6 +33,7 @@ from fmus.structural.generalized_alpha import AlphaState, GeneralizedAlpha, Newt
 
 HUB_MODES = ("clamped", "free", "spin-driven")
 ROOT_JOINTS = ("paper", "clamped-section")
+SPIN_STARTS = ("rigid", "steady")
 SECTIONS = ("tube", "rectangle")
 STATIC_TOL = 1e-12          # relative force residual of the static pre-solve
 STATIC_MAX_ITER = 30
@@ -80,6 +81,8 @@ class StructuralConfig:
     newton_tolerance: float = 1e-10
     max_newton_iterations: int = 15
     step_tolerance: float = 1e-6      # [m] local error per step (adaptive steps <= time_step); 0: fixed steps
+    spin_start: str = "rigid"         # spinning start: "rigid" (the unstretched shape released at the spin) or
+                                      # "steady" (the centrifugally stretched relative equilibrium)
 
     def __post_init__(self):
         def positive(key, value):
@@ -98,6 +101,11 @@ class StructuralConfig:
             raise ValueError(f"boom.root_joint must be one of {ROOT_JOINTS}, got {self.root_joint!r}")
         if self.hub not in HUB_MODES:
             raise ValueError(f"effects.hub must be one of {HUB_MODES}, got {self.hub!r}")
+        if self.spin_start not in SPIN_STARTS:
+            raise ValueError(f"hub.spin_start must be one of {SPIN_STARTS}, got {self.spin_start!r}")
+        if self.spin_start == "steady" and self.initial_tip_deflection != 0.0:
+            raise ValueError("hub.spin_start = 'steady' starts from the spinning equilibrium; it needs "
+                             f"boom.initial_tip_deflection = 0, got {self.initial_tip_deflection!r}")
         for key, value in [("boom.initial_length", self.initial_length), ("boom.radius", self.radius),
                            ("boom.thickness", self.thickness), ("boom.width", self.width),
                            ("boom.height", self.height), ("boom.youngs_modulus", self.youngs_modulus),
@@ -644,6 +652,41 @@ class BoomStructure:
         root = 0.5 * (qh[0:3] + qh[3:6]) + self.config.hub_radius * u
         return root, u, v, w
 
+    def _joint_equilibrium(self, q, qh, l, load):
+        """Newton on Q(q) + load(q) = -Phi_q^T lam with the real joint (Eq. 30) to the hub held at qh.
+
+        ``load(q)`` returns (f, K_f): the extra generalised force on the beam coordinates [N] and its
+        tangent (sparse or None).  Converged when the increment is at round-off; the residual test alone
+        cannot be reached for the 1 cm elements of a short start (EA/l x eps x |q| ~ 1e-9 N > 1e-12 of the
+        load), where it would run all STATIC_MAX_ITER iterations on round-off (measured: 5 iterations do).
+        Returns (q, lam).
+        """
+        nb = q.size
+        lam = np.zeros(self.n_joint)
+        for _ in range(STATIC_MAX_ITER):
+            Q_e, dQ_e = self.elements.elastic_forces(self.mesh.gather(q), l, jacobian=True)
+            Phi, _, Jn, H = self.joint(qh, q[:12], lam=lam)
+            f, K_f = load(q)
+            r = self.mesh.scatter_vector(Q_e) + f
+            r[:12] += Jn.T @ lam
+            K = self.mesh.assemble_matrix(dQ_e)
+            if K_f is not None:
+                K = K + K_f
+            K = K.tolil()
+            K[:12, :12] = K[:12, :12] + H[12:, 12:]
+            Jfull = sp.lil_matrix((self.n_joint, nb))
+            Jfull[:, :12] = Jn
+            A = sp.bmat([[K.tocsc(), Jfull.T.tocsc()], [Jfull.tocsc(), None]], format="csc")
+            dx = sp.linalg.spsolve(A, -np.concatenate([r, Phi]))
+            q = q + dx[:nb]
+            lam = lam + dx[nb:]
+            scale = max(np.abs(f).max(), 1e-300)
+            dq = np.linalg.norm(dx[:nb])
+            qn = 1.0 + np.linalg.norm(q)
+            if dq <= 1e-14 * qn or (np.linalg.norm(r) <= STATIC_TOL * scale and dq < 1e-12 * qn):
+                break
+        return q, lam
+
     def _static_deflection(self, qb_straight, qh, L, P_dir):
         """Static shape under a tip force along P_dir giving the requested tip deflection.
 
@@ -662,29 +705,8 @@ class BoomStructure:
 
         def solve(P, q):
             f_ext = np.zeros(nb)
-            f_ext[tip] = P * P_dir
-            lam = np.zeros(self.n_joint)
-            scale = max(abs(P), 1e-300)
-            for _ in range(STATIC_MAX_ITER):
-                Q_e, dQ_e = self.elements.elastic_forces(self.mesh.gather(q), l, jacobian=True)
-                Phi, _, Jn, H = self.joint(qh, q[:12], lam=lam)
-                r = self.mesh.scatter_vector(Q_e) - f_ext
-                r[:12] += Jn.T @ lam
-                K = self.mesh.assemble_matrix(dQ_e).tolil()
-                K[:12, :12] = K[:12, :12] + H[12:, 12:]
-                Jfull = sp.lil_matrix((self.n_joint, nb))
-                Jfull[:, :12] = Jn
-                A = sp.bmat([[K.tocsc(), Jfull.T.tocsc()], [Jfull.tocsc(), None]], format="csc")
-                dx = sp.linalg.spsolve(A, -np.concatenate([r, Phi]))
-                q = q + dx[:nb]
-                lam = lam + dx[nb:]
-                # converged when the increment is at round-off; the residual test alone cannot be reached
-                # for the 1 cm elements of a short start (EA/l x eps x |q| ~ 1e-9 N > 1e-12 P), where it
-                # would run all STATIC_MAX_ITER iterations on round-off (measured: 5 iterations suffice)
-                dq = np.linalg.norm(dx[:nb])
-                qn = 1.0 + np.linalg.norm(q)
-                if dq <= 1e-14 * qn or (np.linalg.norm(r) <= STATIC_TOL * scale and dq < 1e-12 * qn):
-                    break
+            f_ext[tip] = -P * P_dir
+            q, _ = self._joint_equilibrium(q, qh, l, lambda _: (f_ext, None))
             return q, float(P_dir @ (q[tip] - q[0:3]))
 
         EI = c.youngs_modulus * (self.section.I_yy if abs(P_dir[2]) >= abs(P_dir[1]) else self.section.I_zz)
@@ -698,6 +720,47 @@ class BoomStructure:
             P0, d1, P1 = P1, d2, P1 + (target - d2) * (P1 - P0) / (d2 - d1)
             q2, d2 = solve(P1, q2)
         return q2
+
+    def _mass_centre(self, qb, qh, L):
+        """Centre of mass [m] of hub (its axis midpoint), boom (exact mass quadrature) and tip mass."""
+        c = self.config
+        n = c.elements
+        zero = np.zeros_like(qb)
+        pos, _, mass = self.elements.material_points(self.mesh.gather(qb), self.mesh.gather(zero), L / n, 0.0)
+        first = (mass[:, None] * pos).sum(axis=0) + c.tip_mass * qb[12 * n:12 * n + 3] \
+            + c.hub_mass * 0.5 * (qh[0:3] + qh[3:6])
+        return first / (mass.sum() + c.tip_mass + c.hub_mass)
+
+    def _steady_spin_shape(self, qb, qh, L, omega, centre):
+        """The boom's relative equilibrium when the craft spins steadily at omega [rad/s] about ``centre``.
+
+        Every material point then moves on a circle, a = omega x (omega x (r - centre)), and since the ANCF
+        shape functions reproduce translations, the generalised acceleration is that map applied to every
+        coordinate triple (positions about ``centre``, gradients about the origin): a_c = W2 (q - q_c) with
+        W2 = [omega x]^2.  The equilibrium Q(q) + M_b a_c(q) = -Phi_q^T lam (M_b: beam and tip mass; hub held
+        at its start placement, as in ``_static_deflection``) is the centrifugally stretched boom, so the run
+        starts on the steady spin instead of releasing it (solver.spin_start = "steady").
+        """
+        c = self.config
+        n = c.elements
+        l = L / n
+        M8 = self.elements.inertia_matrices(l, 0.0, 0.0, scalar=True)[0]
+        tip = np.arange(12 * n, 12 * n + 3)
+        Mb = (self.mesh.assemble_matrix(ancf_beam.expand_scalar(M8))
+              + sp.csr_matrix((np.full(3, c.tip_mass), (tip, tip)), shape=(qb.size, qb.size))).tocsr()
+        W = np.array([[0.0, -omega[2], omega[1]], [omega[2], 0.0, -omega[0]], [-omega[1], omega[0], 0.0]])
+        W2 = W @ W
+        shift = np.zeros((n + 1, 4, 3))
+        shift[:, 0] = centre                             # positions about the centre, gradients about 0
+        shift = shift.ravel()
+        K_W = sp.kron(sp.identity(4 * (n + 1)), sp.csr_matrix(W2))          # d a_c / dq
+        K_f = (Mb @ K_W).tocsr()
+
+        def load(q):
+            return Mb @ ((q - shift).reshape(-1, 3) @ W2.T).ravel(), K_f
+
+        q, _ = self._joint_equilibrium(qb, qh, l, load)
+        return q
 
     def _frozen_shape_velocity(self, qb, L, L_d):
         """Nodal rates for a deflected shape at rest in space while the mesh moves (x_dot_k = (k-1) l_dot).
@@ -738,6 +801,11 @@ class BoomStructure:
         if c.spin_rate != 0.0 and c.hub != "clamped":
             omega = c.spin_rate * w
             centre = 0.5 * (qh[0:3] + qh[3:6])
+            if c.spin_start == "steady":
+                # a free craft turns about its centre of mass (the hub centre for a driven hub)
+                spin_centre = self._mass_centre(qb, qh, L) if self.hub_free else centre
+                qb = self._steady_spin_shape(qb, qh, L, omega, spin_centre)
+                q[self.beam_slice] = qb
             if self.hub_free:
                 qd[:12] = rigid_hub.rigid_velocity(qh, omega, np.zeros(3))
             nodes = qb.reshape(n + 1, 4, 3)
@@ -747,6 +815,13 @@ class BoomStructure:
             qd[self.beam_slice] += spin.ravel()
         self.problem.inputs = self._neutral_inputs()
         alpha = self.integrator.initialize(self.problem, 0.0, q, qd)
+        if c.spin_start == "steady" and c.spin_rate != 0.0 and c.hub != "clamped":
+            # on the steady spin every coordinate triple's acceleration turns with the craft: da/dt = omega x a
+            tri = self.problem.rotating_triples
+            tri = tri[tri.max(axis=1) < self.n_coords]
+            jerk = np.zeros(self.n_coords)
+            jerk[tri] = np.cross(omega, alpha.a[tri])
+            alpha = dataclasses.replace(alpha, jerk=jerk)
         return StructuralState(alpha=alpha)
 
     # ---- time stepping

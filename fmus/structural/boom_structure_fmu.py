@@ -52,6 +52,7 @@ STRUCTURAL_PARAMETERS = (
     P("hub.radius", "hub_radius"),
     P("hub.height", "hub_height"),
     P("hub.spin_rate_rpm", "spin_rate", lambda rpm: rpm * support.RPM),
+    P("hub.spin_start", "spin_start"),
     P("heating.initial_temperature", "reference_temperature"),
     P("solver.time_step", "time_step"),
     P("solver.spectral_radius", "spectral_radius"),

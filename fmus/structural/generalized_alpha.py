@@ -152,7 +152,10 @@ class AlphaState:
     """Integrator state at time t: coordinates q, velocities v, true accelerations a, auxiliary accelerations
     acc (Arnold-Bruls), Lagrange multipliers lam.  dq_last = q_n - q_{n-1} and h_last of the step that produced
     it, and dq_prev = q_{n-1} - q_{n-2}, h_prev of the one before, only seed the Newton predictor (None / 0 after
-    initialize).  Plain numpy, picklable."""
+    initialize).  ``jerk`` (set by a caller after initialize, None otherwise) is da/dt of the smooth motion at
+    t: the next step then starts from acc = a + (alpha_m - alpha_f) h jerk with its own h, i.e. on the
+    second-order solution instead of acc_0 = a_0 (whose O(h) error leaves an O(h^2) offset, e.g. in the
+    angular momentum of a spinning craft).  Plain numpy, picklable."""
 
     t: float
     q: np.ndarray
@@ -165,12 +168,14 @@ class AlphaState:
     h_next: float = 0.0          # adaptive stepping: the step size proposed for the next step (0: none yet)
     dq_prev: np.ndarray | None = None
     h_prev: float = 0.0
+    jerk: np.ndarray | None = None   # da/dt at t for the first step's acc = a + (alpha_m - alpha_f) h jerk
 
     def copy(self) -> "AlphaState":
         """Deep copy."""
         return AlphaState(float(self.t), self.q.copy(), self.v.copy(), self.a.copy(), self.acc.copy(),
                           self.lam.copy(), None if self.dq_last is None else self.dq_last.copy(), self.h_last,
-                          self.h_next, None if self.dq_prev is None else self.dq_prev.copy(), self.h_prev)
+                          self.h_next, None if self.dq_prev is None else self.dq_prev.copy(), self.h_prev,
+                          None if self.jerk is None else self.jerk.copy())
 
 
 @dataclass
@@ -813,6 +818,10 @@ class GeneralizedAlpha:
         info = StepInfo()
         cnt = self._counters
 
+        if state.jerk is not None:
+            # start on the second-order solution: acc_0 = a(t_0 + (alpha_m - alpha_f) h) to O(h^2)
+            state = dataclasses.replace(state, acc=state.a + (self.alpha_m - self.alpha_f) * h * state.jerk,
+                                        jerk=None)
         fast_mass = hasattr(problem, "mass_product")      # M a without an assembled M (optional fast path)
         M = None if fast_mass else _as_sparse(problem.mass(t1), (n, n))
         # affine maps q_{n+1} -> acc_{n+1}, v_{n+1}, a_{n+1} (Arnold-Bruls update formulas)
