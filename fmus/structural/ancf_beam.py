@@ -234,6 +234,12 @@ def expand_scalar(m8):
     return out.reshape(m8.shape[:-2] + (24, 24))
 
 
+def thermal_matrix_at(parts, l):
+    """KT8(l) = l B0 + B1 + B2 / l from ``AncfBeamElements.thermal_matrix_parts`` (n, 8, 8)."""
+    B0, B1, B2 = parts
+    return l * B0 + B1 + B2 / l
+
+
 def _check_length(l):
     """Return float(l) or raise for a non-positive element length."""
     try:
@@ -672,9 +678,7 @@ class AncfBeamElements:
         temperatures stay fixed over many residual evaluations (one communication step) computes this once
         per element length.  Arguments as thermal_forces; raises ValueError for a bad temperature array.
         """
-        l = _check_length(l)
-        B0, B1, B2 = self.thermal_matrix_parts(T0, T1, T2)
-        return l * B0 + B1 + B2 / l
+        return thermal_matrix_at(self.thermal_matrix_parts(T0, T1, T2), _check_length(l))
 
     def thermal_matrix_parts(self, T0, T1, T2):
         """(B0, B1, B2), each (n, 8, 8), with KT8(l) = l B0 + B1 + B2 / l (``thermal_matrix``).

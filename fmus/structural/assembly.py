@@ -308,8 +308,7 @@ class _BoomProblem:
             self._kt_parts = (self._temperature_key, self.m.elements.thermal_matrix_parts(inp.T0, inp.T1, inp.T2))
             self._kt_cache = None
         if self._kt_cache is None or self._kt_cache[0] != l:
-            B0, B1, B2 = self._kt_parts[1]
-            self._kt_cache = (l, l * B0 + B1 + B2 / l)       # = ancf_beam.thermal_matrix(l, T0, T1, T2)
+            self._kt_cache = (l, ancf_beam.thermal_matrix_at(self._kt_parts[1], l))
         return self._kt_cache[1]
 
     def saddle_values(self, q, v, lam, t, cM, cC, cK):
