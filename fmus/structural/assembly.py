@@ -658,7 +658,7 @@ class BoomStructure:
         tangent (sparse or None).  Converged when the increment is at round-off; the residual test alone
         cannot be reached for the 1 cm elements of a short start (EA/l x eps x |q| ~ 1e-9 N > 1e-12 of the
         load), where it would run all STATIC_MAX_ITER iterations on round-off (measured: 5 iterations do).
-        Returns (q, lam).
+        Returns the equilibrium q.
         """
         nb = q.size
         lam = np.zeros(self.n_joint)
@@ -684,7 +684,7 @@ class BoomStructure:
             qn = 1.0 + np.linalg.norm(q)
             if dq <= 1e-14 * qn or (np.linalg.norm(r) <= STATIC_TOL * scale and dq < 1e-12 * qn):
                 break
-        return q, lam
+        return q
 
     def _static_deflection(self, qb_straight, qh, L, P_dir):
         """Static shape under a tip force along P_dir giving the requested tip deflection.
@@ -705,7 +705,7 @@ class BoomStructure:
         def solve(P, q):
             f_ext = np.zeros(nb)
             f_ext[tip] = -P * P_dir
-            q, _ = self._joint_equilibrium(q, qh, l, lambda _: (f_ext, None))
+            q = self._joint_equilibrium(q, qh, l, lambda _: (f_ext, None))
             return q, float(P_dir @ (q[tip] - q[0:3]))
 
         EI = c.youngs_modulus * (self.section.I_yy if abs(P_dir[2]) >= abs(P_dir[1]) else self.section.I_zz)
@@ -758,8 +758,7 @@ class BoomStructure:
         def load(q):
             return Mb @ ((q - shift).reshape(-1, 3) @ W2.T).ravel(), K_f
 
-        q, _ = self._joint_equilibrium(qb, qh, l, load)
-        return q
+        return self._joint_equilibrium(qb, qh, l, load)
 
     def _frozen_shape_velocity(self, qb, L, L_d):
         """Nodal rates for a deflected shape at rest in space while the mesh moves (x_dot_k = (k-1) l_dot).
@@ -797,10 +796,12 @@ class BoomStructure:
         qd[self.beam_slice] = qd_b
         if self.hub_free:
             q[:12] = qh
-        if c.spin_rate != 0.0 and c.hub != "clamped":
-            omega = c.spin_rate * w
+        spinning = c.spin_rate != 0.0 and c.hub != "clamped"
+        steady = spinning and c.spin_start == "steady"
+        omega = c.spin_rate * w
+        if spinning:
             centre = 0.5 * (qh[0:3] + qh[3:6])
-            if c.spin_start == "steady":
+            if steady:
                 # a free craft turns about its centre of mass (the hub centre for a driven hub)
                 spin_centre = self._mass_centre(qb, qh, L) if self.hub_free else centre
                 qb = self._steady_spin_shape(qb, qh, L, omega, spin_centre)
@@ -814,7 +815,7 @@ class BoomStructure:
             qd[self.beam_slice] += spin.ravel()
         self.problem.inputs = self._neutral_inputs()
         alpha = self.integrator.initialize(self.problem, 0.0, q, qd)
-        if c.spin_start == "steady" and c.spin_rate != 0.0 and c.hub != "clamped":
+        if steady:
             # on the steady spin every coordinate triple's acceleration turns with the craft: da/dt = omega x a
             tri = self.problem.rotating_triples
             tri = tri[tri.max(axis=1) < self.n_coords]
