@@ -560,3 +560,40 @@ def test_adaptive_state_survives_copy_and_pickle_and_bad_tolerance_raises():
     for bad in (0.0, -1e-6, float("nan")):
         with pytest.raises(ValueError, match="tolerance"):
             ga.advance(Oscillator(2.0 * np.pi), st, 0.5, 0.1, tolerance=bad)
+
+
+def test_backward_error_is_checked_once_per_factorisation_unless_it_needed_refinement():
+    """generalized_alpha._SolveCheck.  Expected (LU with partial pivoting: |b - A y| <= c eps |L||U||y|, a bound
+    set by the factors, not by b; Higham, Accuracy and Stability of Numerical Algorithms, Thm. 9.4): a
+    factorisation's first solve is checked, later right-hand sides are not; one whose first solve needed the
+    refinement step is refined on every solve.  Checked by counting products with A on a 6 x 6 system whose
+    "LU" is exact, and on one whose solver errs by 1e-8 relative (backward error ~1e-8 > 1e-11): there every
+    solve must come back refined to round-off (1e-13 relative) and cost two products with A."""
+    from fmus.structural import generalized_alpha as ga
+
+    rng = np.random.default_rng(3)
+    A0 = rng.normal(size=(6, 6)) + 6.0 * np.eye(6)
+
+    class Counted:
+        products = 0
+
+        def __matmul__(self, y):
+            Counted.products += 1
+            return A0 @ y
+
+    A = Counted()
+    normA = float(np.abs(A0).sum(axis=1).max())
+    exact = ga._SolveCheck()
+    for _ in range(5):
+        b = rng.normal(size=6)
+        y = exact(lambda r: np.linalg.solve(A0, r), A, normA, b)
+        assert np.allclose(A0 @ y, b, rtol=0, atol=1e-12)
+    assert Counted.products == 1
+
+    Counted.products = 0
+    sloppy = ga._SolveCheck()
+    for _ in range(5):
+        b = rng.normal(size=6)
+        y = sloppy(lambda r: np.linalg.solve(A0, r) * (1.0 + 1e-8), A, normA, b)
+        assert np.linalg.norm(A0 @ y - b) <= 1e-13 * np.linalg.norm(b)
+    assert Counted.products == 2 * 5

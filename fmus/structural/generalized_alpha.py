@@ -29,7 +29,7 @@ stays O(1) as h -> 0 (unscaled, its condition number grows like h^-4).  On top o
 equilibrated symmetrically (Jacobi on the dynamic block, row-max on the constraint block), because the
 boom mixes a 500 kg hub with 1e-11 kg m^2 gradient inertias.  LU with partial pivoting: banded (LAPACK
 dgbtrf, cost linear in n) when the problem gives its matrix as values on a ``SaddleLayout`` with a banding
-order, else sparse (SuperLU); every solve's backward error is checked.
+order, else sparse (SuperLU); each factorisation's backward error is checked (``_SolveCheck``).
 
 Newton starts from the quadratic through the last three positions (``GeneralizedAlpha._predict``); it uses no
 accelerations: on the assembled boom, extrapolating the 1e9 m/s^2 accelerations of the cross-section
@@ -41,8 +41,12 @@ needs a new matrix every step.
 
 Convergence (all three must hold, tolerances relative so that the stiff axial/bending ratio EA/EI ~ 2e4 of
 the boom does not put an absolute test at the round-off floor):
-  * increment: eta ||dq||_inf / (1 + ||q||_inf) <= tol, eta = theta/(1 - theta) from the observed contraction
-    theta (Hairer & Wanner's estimate, essential for modified Newton), eta = 1 on the first increment;
+  * increment: eta ||w dq||_inf / (1 + ||q||_inf) <= tol, eta = theta/(1 - theta) from the observed contraction
+    theta (Hairer & Wanner's estimate, essential for modified Newton), eta = 1 on the first increment; w the
+    lever arms of ``advance(error_scale=...)`` (1 without them).  Unweighted, the boom's cross-section
+    gradients (dimensionless; lever arm the 9.5 mm tube radius) decided it after the deployment: their r_y
+    components converge slowly with a reused matrix (contraction ~0.6) while moving the tube wall by 1e-11 m,
+    and refreshed the LU in 70 % of the steps;
   * residual, relative to the force level: |r_i| <= force_tol F + floor_i for every row, with
     F = ||M a||_inf + ||f||_inf + ||Phi_q^T lam||_inf and the round-off floor
     floor_i = ROUNDOFF_FACTOR eps (1 + ||q||_inf) d_i / (beta h^2), d_i the row's diagonal of the scaled
@@ -330,18 +334,19 @@ class _BandedFactorization:
         self.normA = float(np.bincount(layout.prow, weights=np.abs(data), minlength=N).max()) if N else 0.0
         self.dp = d[layout.order]                     # scaling in the banded order
         self.lu, self.piv, info = _dgbtrf(ab.reshape((layout.ld_lu, N), order="F"), kl, ku, overwrite_ab=1)
+        self._check = _SolveCheck()
         if info > 0:
             raise NewtonFailure(f"iteration matrix is singular: zero pivot U[{info - 1}, {info - 1}]",
                                 reason="singular matrix")
 
     def solve(self, b, counters=None):
-        """Solve A x = b; check the normwise backward error, refine once if it is too large."""
+        """Solve A x = b; the normwise backward error checked as ``_SolveCheck`` says, refined once if too large."""
         t_a = time.perf_counter()
         lay = self.layout
         N = lay.n + lay.m
         kl, ku = lay.kl, lay.ku
         be = b[lay.order] * self.dp
-        y = _refined_solve(lambda r: _dgbtrs(self.lu, kl, ku, r, self.piv)[0], self.A, self.normA, be)
+        y = self._check(lambda r: _dgbtrs(self.lu, kl, ku, r, self.piv)[0], self.A, self.normA, be)
         x = np.empty(N)
         x[lay.order] = self.dp * y
         if counters is not None:
@@ -370,11 +375,15 @@ def _equilibration(diag_S, m, g_rows, g_cols, g_vals, groups=None):
     return d
 
 
-def _refined_solve(lu_solve, A, normA, b):
+def _refined_solve(lu_solve, A, normA, b, check=True):
     """y = A^-1 b from the factor's ``lu_solve``; check the normwise backward error, refine once if too large.
 
-    Raises NewtonFailure when the error is still above LINEAR_BACKWARD_ERROR_TOL after one refinement."""
+    Returns (y, refined).  With ``check`` False the solve is returned unchecked (a factorisation whose first
+    solve passed the check: see ``_SolveCheck``).  Raises NewtonFailure when the error is still above
+    LINEAR_BACKWARD_ERROR_TOL after one refinement."""
     y = lu_solve(b)
+    if not check:
+        return y, False
     for attempt in range(2):
         res = b - A @ y
         scale = normA * _amax(y) + _amax(b)
@@ -385,7 +394,29 @@ def _refined_solve(lu_solve, A, normA, b):
             raise NewtonFailure(f"linear solve inaccurate: backward error {err:.3g} after refinement",
                                 reason="ill-conditioned iteration matrix")
         y = y + lu_solve(res)
-    return y
+    return y, attempt > 0
+
+
+class _SolveCheck:
+    """When a factorisation's solves are checked: the first always; later ones only if it needed refinement.
+
+    LU with partial pivoting gives the computed y of A y = b with |b - A y| <= c eps |L| |U| |y|, a bound
+    that depends on the factors (their growth), not on b; so the normwise backward error of the first solve
+    measures the factorisation, and one that passed without refinement is not re-checked on every later
+    right-hand side (which cost a sparse product and three norms per Newton iteration).  A factorisation that
+    needed refinement keeps being checked and refined."""
+
+    def __init__(self):
+        self.pending = True         # no solve yet
+        self.always = False         # the first solve needed refinement
+
+    def __call__(self, lu_solve, A, normA, b):
+        check = self.pending or self.always
+        y, refined = _refined_solve(lu_solve, A, normA, b, check)
+        if self.pending:
+            self.pending = False
+            self.always = refined
+        return y
 
 
 class _Factorization:
@@ -395,6 +426,7 @@ class _Factorization:
         if saddle is not None:
             self._from_saddle(*saddle, equilibrate)
             return
+        self._check = _SolveCheck()
         n = S.shape[0]
         m = G.shape[0]
         Sc = S.tocoo()
@@ -423,6 +455,7 @@ class _Factorization:
 
     def _from_saddle(self, A, n, m, diag_S, equilibrate):
         """The same factorisation from a saddle-point matrix the problem assembled itself (fixed pattern)."""
+        self._check = _SolveCheck()
         A = A.tocsc()
         N = n + m
         cols = np.repeat(np.arange(N), np.diff(A.indptr))
@@ -446,10 +479,10 @@ class _Factorization:
             raise NewtonFailure(f"iteration matrix is singular: {exc}", reason="singular matrix") from exc
 
     def solve(self, b, counters=None):
-        """Solve A x = b; check the normwise backward error, refine once if it is too large."""
+        """Solve A x = b; the normwise backward error checked as ``_SolveCheck`` says, refined once if too large."""
         t_a = time.perf_counter()
         be = self.d * b
-        y = _refined_solve(self.lu.solve, self.A, self.normA, be)
+        y = self._check(self.lu.solve, self.A, self.normA, be)
         if counters is not None:
             counters["time_solve"] += time.perf_counter() - t_a
         return self.d * y
@@ -807,7 +840,7 @@ class GeneralizedAlpha:
         """One generalized-alpha step of size h [s] from ``state``; raises NewtonFailure if Newton fails."""
         return self._step_to(problem, state, state.t + float(h))
 
-    def _step_to(self, problem, state, t1):
+    def _step_to(self, problem, state, t1, scale=None):
         h = t1 - state.t
         if not (np.isfinite(h) and h > 0.0):
             raise ValueError(f"step size h must be > 0 s, got {h!r}")
@@ -849,6 +882,8 @@ class GeneralizedAlpha:
         F_last = None
         perf = time.perf_counter
         fast_residual = hasattr(problem, "constraint_residual")
+        # the length scale 1 + ||q|| of the tolerances, from the predictor: Newton moves it by ~1e-6 relative
+        qscale = 1.0 + _amax(q)
         for k in range(self.max_iterations + 1):
             acc1 = (q - q_base) * (1.0 / bh2)
             v = v_base + (h * gamma) * acc1
@@ -865,7 +900,6 @@ class GeneralizedAlpha:
             r = Ma + f + cf
             R[:n] = s * r
             R[n:] = Phi
-            qscale = 1.0 + _amax(q)
             phi_norm = _amax(Phi)
             if fac is not None:
                 # residual relative to the force level, with the round-off floor of a = beta'(q - q_base)
@@ -893,7 +927,7 @@ class GeneralizedAlpha:
                     rot = None
                     info.factorizations += 1
                 dx = self._solve(problem, fac, R, cnt, rot)
-                dnorm = _amax(dx[:n])
+                dnorm = _amax(dx[:n] if scale is None else dx[:n] * scale)
                 if dq_prev is not None:
                     theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
                     # below the tolerance (or at round-off) increments say nothing about the contraction;
@@ -908,7 +942,7 @@ class GeneralizedAlpha:
                         rot = None
                         info.factorizations += 1
                         dx = fac.solve(R, cnt)
-                        dnorm = _amax(dx[:n])
+                        dnorm = _amax(dx[:n] if scale is None else dx[:n] * scale)
                         theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
                         small = dnorm <= self.tol * qscale
                     # divergence: increments grow and so does the residual (the first increment after the
@@ -997,6 +1031,12 @@ class GeneralizedAlpha:
             Nominal (maximum) step size [s].
         h_min : float, optional
             Smallest step tried after repeated halving [s]; default h * DEFAULT_MIN_STEP_FRACTION.
+        tolerance : float, optional
+            Local error per step [m] for the adaptive policy; None: fixed steps.
+        error_scale : ndarray (n,) or callable t -> ndarray (n,), optional
+            Lever arm of each coordinate [m per coordinate unit]: weights the local error (``local_error``) and
+            Newton's increment test (module docstring), so that a slope or a cross-section gradient counts by
+            the displacement it gives a material point.  None: unweighted.
 
         Returns
         -------
@@ -1046,8 +1086,9 @@ class GeneralizedAlpha:
             else:
                 t_next = state.t + h_cur
             h_try = t_next - state.t
+            scale = error_scale(t_next) if callable(error_scale) else error_scale
             try:
-                new_state, info = self._step_to(problem, state, t_next)
+                new_state, info = self._step_to(problem, state, t_next, scale)
             except NewtonFailure as exc:
                 stats.rejected += 1
                 stats.failures.append((state.t, h_try, exc.reason))
@@ -1061,7 +1102,6 @@ class GeneralizedAlpha:
                 h_cur = 0.5 * h_try
                 continue
             if adaptive:
-                scale = error_scale(t_next) if callable(error_scale) else error_scale
                 err = self.local_error(state, new_state, scale) / tolerance
                 # local error ~ h^3: the step that would just meet the tolerance, with a safety margin
                 factor = STEP_SAFETY * err ** (-1.0 / 3.0) if err > 0.0 else STEP_GROW_MAX
