@@ -77,7 +77,7 @@ def _dense(m):
 
 
 class _ForcedMovingMesh(BoomStructure):
-    """BoomStructure that assembles the moving-mesh matrices C, K even though the boom length is fixed."""
+    """BoomStructure on the moving-mesh code path (``moving`` set) although the boom length is fixed."""
 
     def __init__(self, config):
         super().__init__(config)
@@ -151,15 +151,19 @@ def test_moving_mesh_matrices_vanish_at_zero_length_rate():
     """Fixed-length boom (deployment=False) vs the same model with the moving-mesh terms forced on.
 
     Eqs. (18), (19): C_e = 2 l (l_dot/l) int rho N^T (phi psi) and K_e = l int rho N^T [(l_dot/l)^2 (...) +
-    (l_ddot/l) (...)], both exactly 0 at l_dot = l_ddot = 0.  Expected: every assembled C, K entry is 0.0,
-    and f, K_t, C_t at a deformed moving state are identical (tolerance NEWTON_RTOL relative).  Control:
-    the element matrices at l_dot = 0.2/3 m/s are non-zero (the forced path does compute something).
+    (l_ddot/l) (...)], both exactly 0 at l_dot = l_ddot = 0.  Expected: every element C, K entry is 0.0 at
+    zero rates, which is why the moving model keeps none of them while its length is at rest (before the
+    start, after the stop: _BoomProblem._at stores C8 = K8 = None), and f, K_t, C_t at a deformed moving
+    state are identical (tolerance NEWTON_RTOL relative).  Control: the element matrices at l_dot = 0.2/3
+    m/s are non-zero (the moving path does compute something while the length changes).
     """
     off = BoomStructure(_config(deployment=False, thermal_loads=False))
     forced = _ForcedMovingMesh(_config(deployment=False, thermal_loads=False))
     t = 0.3
+    _, C0, K0 = forced.elements.inertia_matrices(0.1 / KERNEL_ELEMENTS, 0.0, 0.0)
+    assert np.all(C0 == 0.0) and np.all(K0 == 0.0)
     d = forced.problem._at(t)
-    assert np.all(d["C"].data == 0.0) and np.all(d["K"].data == 0.0)
+    assert d["C8"] is None and d["K8"] is None
     _, C_e, K_e = forced.elements.inertia_matrices(0.1 / KERNEL_ELEMENTS, 0.2 / KERNEL_ELEMENTS, 0.0)
     assert np.max(np.abs(C_e)) > 0 and np.max(np.abs(K_e)) > 0
 

@@ -240,7 +240,9 @@ class _BoomProblem:
             self._t_cache = (t, self._t_cache[1], key)
             return self._t_cache[1]
         M8, C8, K8 = m.elements.inertia_matrices(l, l_d, l_dd, scalar=True)
-        if not m.moving:
+        if not m.moving or (l_d == 0.0 and l_dd == 0.0):
+            # fixed length, or a deployment before its start or after its stop: C and K vanish (Eqs. 18-19
+            # are proportional to l_d and l_dd), so they are neither kept nor multiplied
             C8 = K8 = None
         data = _TimeData(m, l, M8, C8, K8)
         self._t_cache = (t, data, key)
@@ -264,8 +266,8 @@ class _BoomProblem:
         m = self.m
         n = m.config.elements
         d = self._at(t)
-        if not m.moving:
-            return d["M"] @ a           # fixed length: M is built once and kept; one sparse matvec is cheapest
+        if d["C8"] is None:
+            return d["M"] @ a           # length at rest: M is built once and kept; one sparse matvec is cheapest
         out = self._scatter((d["M8"] @ a[m.dofs].reshape(n, 8, 3)).reshape(n, 24))
         if m.hub_free:
             out[:12] += m._hub_mass @ a[:12]
@@ -280,8 +282,8 @@ class _BoomProblem:
         inp = self.inputs
         # the thermal force -(KT8 (x) I3) q (Eq. 28, linear in q) rides along with the elastic one
         Q_e, dQ_e = m.elements.elastic_forces(q_e, d["l"], jacobian=jacobian,
-                                              linear8=-self._thermal_matrix(d["l"]) if m.thermal else None)
-        if m.moving:
+                                              linear8=self._thermal_matrix(d["l"], -1) if m.thermal else None)
+        if d["C8"] is not None:
             # moving-mesh inertia C v + K q element by element (8x8 factors), summed with Q before the scatter
             inert = d["C8"] @ v[m.dofs].reshape(n, 8, 3) + d["K8"] @ q_e.reshape(n, 8, 3)
             Q_e = Q_e + inert.reshape(n, 24)
@@ -292,24 +294,26 @@ class _BoomProblem:
         K_t = C_t = None
         if jacobian:
             K_t = m.assemble(dQ_e)
-            if m.moving:
+            if d["C8"] is not None:
                 K_t = K_t + d["K"]
                 C_t = d["C"]
             else:
                 C_t = m.zero
         return f, K_t, C_t
 
-    def _thermal_matrix(self, l):
-        """KT8 of the current inputs at element length l, computed once per (temperatures, l): Q_T is linear
-        in q (ancf_beam.thermal_matrix), and the temperatures are held over a communication step (their key is
-        taken when the inputs are set; arrays changed in place afterwards need the inputs set again)."""
+    def _thermal_matrix(self, l, sign=1):
+        """KT8 (sign 1) or -KT8 (sign -1, the residual's) of the current inputs at element length l, computed
+        once per (temperatures, l): Q_T is linear in q (ancf_beam.thermal_matrix), and the temperatures are
+        held over a communication step (their key is taken when the inputs are set; arrays changed in place
+        afterwards need the inputs set again)."""
         inp = self.inputs
         if self._kt_parts is None or self._kt_parts[0] != self._temperature_key:
             self._kt_parts = (self._temperature_key, self.m.elements.thermal_matrix_parts(inp.T0, inp.T1, inp.T2))
             self._kt_cache = None
         if self._kt_cache is None or self._kt_cache[0] != l:
-            self._kt_cache = (l, ancf_beam.thermal_matrix_at(self._kt_parts[1], l))
-        return self._kt_cache[1]
+            KT8 = ancf_beam.thermal_matrix_at(self._kt_parts[1], l)
+            self._kt_cache = (l, KT8, -KT8)
+        return self._kt_cache[1] if sign > 0 else self._kt_cache[2]
 
     def saddle_values(self, q, v, lam, t, cM, cC, cK):
         """Values of [[S, Phi_q^T], [Phi_q, 0]], S = cM M + cC C + cK (K_t + H), on ``saddle_layout``, and
@@ -326,7 +330,7 @@ class _BoomProblem:
         S8 = cM * d["M8"]
         if m.thermal:
             S8 = S8 - cK * self._thermal_matrix(d["l"])
-        if m.moving:
+        if d["C8"] is not None:
             S8 = S8 + cC * d["C8"] + cK * d["K8"]
         E *= cK
         E5 = E.reshape(n, 8, 3, 8, 3)
