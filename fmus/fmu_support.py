@@ -169,6 +169,9 @@ CATALOGUE: dict[str, Parameter] = {p.name: p for p in (
     Parameter("solver.time_step", 0.01, "s", "Generalized-alpha time step h"),
     Parameter("solver.spectral_radius", 0.8, "-", "Generalized-alpha spectral radius at infinity rho_inf"),
     Parameter("solver.newton_tolerance", 1.0e-10, "-", "Newton tolerance on the scaled increment"),
+    Parameter("solver.force_tolerance", 1.0e-6, "-",
+              "Newton tolerance on the residual, relative to the force level (largest inertia, elastic and "
+              "constraint force)"),
     Parameter("solver.step_tolerance", 1.0e-6, "m",
               "Local error per structural step (material-point displacement); the step adapts up to "
               "solver.time_step. 0: fixed steps of solver.time_step"),

@@ -166,6 +166,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "spectral_radius": _K(float, 0.8, _between(0.0, 1.0), "in [0, 1]", "",
                               "generalized-alpha rho_infinity"),
         "newton_tolerance": _K(float, 1e-10, _pos, "> 0", "", "Newton tolerance (scaled increment)"),
+        "force_tolerance": _K(float, 1e-6, _pos, "> 0", "", "Newton residual relative to the force level"),
         "step_tolerance": _K(float, 1e-6, _nonneg, ">= 0", "m",
                              "structural local error per step (adaptive steps <= solver.time_step); 0: fixed"),
         "max_newton_iterations": _K(int, 15, lambda v: v >= 1, ">= 1", "", "Newton iterations at most"),

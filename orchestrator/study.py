@@ -55,6 +55,7 @@ FINEST: dict[str, Any] = {
     "run.coupling_tolerance": "min",
     "run.coupling_max_iterations": "max",
     "solver.newton_tolerance": "min",
+    "solver.force_tolerance": "min",
     "solver.step_tolerance": "min>0",          # 0 means fixed steps, the coarsest choice
     "solver.max_newton_iterations": "max",
     "solver.thermal_max_step": "min",

@@ -143,7 +143,7 @@ def test_linear_momentum_is_conserved_to_newton_tolerance(spinning_run):
     accumulated over 10 000 steps.  Scale: |P0| = 5.448 kg m/s (the boom and tip mass, centre of mass
     9 m out, turned about the hub axis).  Assert max |P - P0| / |P0| < 1e-8; measured 1.7e-9 (3.3e-10 at
     dt = 0.02, 6.8e-9 at 0.005: it grows as the step shrinks, like the eps / h^2 residual floor, not like a
-    truncation error)."""
+    truncation error); 8.5e-11 since the history predictor and solver.force_tolerance = 1e-6 (2026-12-15)."""
     P, P0 = spinning_run["P"], spinning_run["P"][0]
     assert np.linalg.norm(P0) == pytest.approx(5.448, rel=1e-3)
     assert np.max(np.linalg.norm(P - P0, axis=1)) / np.linalg.norm(P0) < 1e-8

@@ -79,6 +79,7 @@ class StructuralConfig:
     time_step: float = 0.01
     spectral_radius: float = 0.8
     newton_tolerance: float = 1e-10
+    force_tolerance: float = 1e-6     # Newton residual relative to the force level (GeneralizedAlpha.force_tol)
     max_newton_iterations: int = 15
     step_tolerance: float = 1e-6      # [m] local error per step (adaptive steps <= time_step); 0: fixed steps
     spin_start: str = "rigid"         # spinning start: "rigid" (the unstretched shape released at the spin) or
@@ -112,6 +113,7 @@ class StructuralConfig:
                            ("boom.density", self.density), ("hub.mass", self.hub_mass),
                            ("hub.height", self.hub_height), ("solver.time_step", self.time_step),
                            ("solver.newton_tolerance", self.newton_tolerance),
+                           ("solver.force_tolerance", self.force_tolerance),
                            ("heating.initial_temperature", self.reference_temperature)]:
             positive(key, value)
         for key, value in [("boom.tip_mass", self.tip_mass), ("hub.radius", self.hub_radius),
@@ -478,7 +480,12 @@ class BoomStructure:
         self._setup_constraint_form()
         self._setup_pattern()
         self._setup_saddle_pattern()
-        self.integrator = GeneralizedAlpha(c.spectral_radius, tol=c.newton_tolerance,
+        # force_tol 1e-6 (the integrator's generic default is 1e-8): the boom's force level F is set by its
+        # stiff internal and constraint forces (100-450 N while a 1.5 kg tip moves), so 1e-6 F leaves <= 5e-4 N
+        # at the tip, ~4e-8 m in a 0.02 s step against the 1e-6 m local error.  Measured on Fig. 7(b), 0-40 s:
+        # 11 % fewer Newton iterations and 28 % fewer LU builds, tip, hub and T1 errors against the 1e-8 m
+        # reference equal to 3 digits; momentum of the free spinning craft unchanged (docs/performance.md)
+        self.integrator = GeneralizedAlpha(c.spectral_radius, tol=c.newton_tolerance, force_tol=c.force_tolerance,
                                            max_iterations=c.max_newton_iterations)
         self._block_patterns = {}
         self._error_scale_parts = None      # (fixed, slope) arrays of error_scale, built on first use
@@ -839,6 +846,11 @@ class BoomStructure:
         if t_end - state.alpha.t <= 1e-14 * max(1.0, abs(t_end)):
             return dataclasses.replace(state, newton_iterations=0, rejected_steps=0, steps=0)
         adaptive = self.config.step_tolerance > 0.0
+        # the lever arms weight the local error and, with it, Newton's increment test (generalized_alpha):
+        # adaptive steps are accurate to solver.step_tolerance, four orders above what the weighted test
+        # leaves.  Fixed steps are the verification mode (momentum to 1e-8 over 100 s, tests/
+        # test_boom_dynamics.py) and keep the unweighted test: weighted, the steady-spin run's |H - H0| / |H0|
+        # rose from 1.3e-9 to 9.5e-9
         try:
             alpha, stats = self.integrator.advance(self.problem, state.alpha, t_end, h,
                                                    h_min=h * (H_MIN_FRACTION_ADAPTIVE if adaptive

@@ -57,6 +57,7 @@ STRUCTURAL_PARAMETERS = (
     P("solver.time_step", "time_step"),
     P("solver.spectral_radius", "spectral_radius"),
     P("solver.newton_tolerance", "newton_tolerance"),
+    P("solver.force_tolerance", "force_tolerance"),
     P("solver.step_tolerance", "step_tolerance"),
     P("solver.max_newton_iterations", "max_newton_iterations"),
     P("boom.root_joint", "root_joint"),
