@@ -161,7 +161,7 @@ def runs(tmp_path_factory):
     return jac, gs, lc
 
 
-INTEGER_OUTPUTS = ("newton_iterations", "structural_steps", "rejected_steps", "shadowed_nodes")
+INTEGER_OUTPUTS = ("newton_iterations", "structural_steps", "rejected_steps", "newton_failures", "shadowed_nodes")
 
 
 def _lc_column(lc: dict, col: str, kind: str = "real") -> np.ndarray:
@@ -211,9 +211,10 @@ def test_every_output_matches_orchestrator_jacobi(runs):
 
     Expected: equal up to round-off (module docstring).  Tolerance: Real outputs 1e-9 relative to the
     column's largest magnitude (floor 1: absolute for values below 1, e.g. T1 ~ 0.03 K, rz components);
-    Integer outputs (newton_iterations, structural_steps, rejected_steps, shadowed_nodes) identical, since
-    identical arithmetic must take the same Newton path and the same adaptive steps.  The Jacobi vs Gauss-Seidel gap of the temperatures is printed on failure, to
-    judge whether a failure is a scheme mismatch."""
+    Integer outputs (newton_iterations, structural_steps, rejected_steps, newton_failures, shadowed_nodes)
+    identical, since identical arithmetic must take the same Newton path and the same adaptive steps.  The
+    Jacobi vs Gauss-Seidel gap of the temperatures is printed on failure, to judge whether a failure is a
+    scheme mismatch."""
     jac, gs, lc = runs
     assert lc["error"] is None, lc["error"]
     coupling_cols = {"coupling_residual", "coupling_residual_rz", "coupling_iterations"}

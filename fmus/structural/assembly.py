@@ -158,6 +158,7 @@ class StructuralState:
     alpha: AlphaState
     newton_iterations: int = 0
     rejected_steps: int = 0
+    newton_failures: int = 0          # the rejected steps whose Newton iteration failed (the rest: local error)
     steps: int = 0
 
 
@@ -844,7 +845,7 @@ class BoomStructure:
         self.problem.inputs = inputs
         h = self.config.time_step
         if t_end - state.alpha.t <= 1e-14 * max(1.0, abs(t_end)):
-            return dataclasses.replace(state, newton_iterations=0, rejected_steps=0, steps=0)
+            return dataclasses.replace(state, newton_iterations=0, rejected_steps=0, newton_failures=0, steps=0)
         adaptive = self.config.step_tolerance > 0.0
         # the lever arms weight the local error and, with it, Newton's increment test (generalized_alpha):
         # adaptive steps are accurate to solver.step_tolerance, four orders above what the weighted test
@@ -862,7 +863,8 @@ class BoomStructure:
         if not np.all(np.isfinite(alpha.q)):
             raise StructuralSolverError(f"structural solution is not finite at t={alpha.t}")
         return StructuralState(alpha=alpha, newton_iterations=stats.newton_iterations,
-                               rejected_steps=stats.rejected, steps=stats.steps)
+                               rejected_steps=stats.rejected, newton_failures=stats.rejected - stats.error_rejected,
+                               steps=stats.steps)
 
     def error_scale(self, t):
         """Lever arm [m] that turns each coordinate's error into a material-point displacement.
@@ -923,6 +925,7 @@ class BoomStructure:
             "constraint_residual": float(np.max(np.abs(Phi))),
             "newton_iterations": int(state.newton_iterations),
             "rejected_steps": int(state.rejected_steps),
+            "newton_failures": int(state.newton_failures),
             "structural_steps": int(state.steps),
             "step_size": float(a.h_last),
         }

@@ -93,6 +93,9 @@ STRUCTURAL_OUTPUTS = (
     Output("rejected_steps", "rejected_steps", "scalar", "-",
            "Structural steps rejected (Newton failure or local error) in the last communication step",
            integer=True),
+    Output("newton_failures", "newton_failures", "scalar", "-",
+           "Of the rejected steps, those whose Newton iteration failed (the others: local error above "
+           "solver.step_tolerance)", integer=True),
     Output("step_size", "step_size", "scalar", "s", "Size of the last accepted structural step"),
 )
 
