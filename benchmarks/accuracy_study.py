@@ -137,7 +137,14 @@ def section(rows, title, case):
 CASES_BY_NAME = [(c, o) for c, _, o in CASES]
 
 # Written by hand from the run of 2026-12-15 (2 shared cores); the tables above it are regenerated.
-FINDINGS = """## Findings (hand-written from the 2026-12-15 run; the tables are regenerated, this text is not)
+FINDINGS = """## Findings (hand-written from the 2026-12-15 runs; the tables are regenerated, this text is not)
+
+Tables regenerated 2026-12-15 04:42-04:49 UTC after the fourth speed-up round (`solver.force_tolerance` 1e-6,
+Newton increments weighted by the lever arms; `docs/performance.md`): every error is unchanged to the digits
+shown except the Newton-tolerance-level rows of Fig. 7(b) (time-step cap and coupling, now 0.9-1.5e-4 instead of
+1.4-2.4e-4).  The wall times did not fall with the cheaper Newton: the machine ran ~35 % slower than for the
+02:35 tables (`docs/performance.md`), so compare them within one table only; the "cheapest value" lines of
+Fig. 4 swap between settings whose walls differ by less than that noise (Jacobi / Gauss-Seidel 5.4 / 5.6 s).
 
 Since 2026-12-15 the structural steps are error-controlled (`solver.step_tolerance`, default 1e-6 m, steps up
 to `solver.time_step`), and both studies use a reference at 1e-8 m with steps capped at 0.0025 s, iterative
@@ -168,7 +175,7 @@ unheated deployment follows the adiabatic invariant within 1 % at 1e-6 m for rho
 39 % of it with the old fixed 0.01 s steps (tests/test_boom_dynamics.py).  Tip y (<= 0.34 %), hub attitude
 (<= 0.045 deg) and T1 at the tip (<= 0.004 K) move little with any setting except the mesh.  The mesh is the
 largest error after the phase (6 elements: 71 % pointwise, 20 % amplitude); the coupling is negligible
-(Gauss-Seidel 1.1e-4, Jacobi 2.5e-4, constant hold 3.1e-4); the communication step with the midpoint hold
+(Gauss-Seidel 1.5e-4, Jacobi 1.4e-4, constant hold 3.4e-4); the communication step with the midpoint hold
 gives 4.8 % / 6.7 % pointwise at H = 0.02 / 0.04 s but 0.5-0.7 % in amplitude (phase again).
 
 **Flutter growth rate (150 s).**  All seven rows agree to 3 digits: sigma = 1.001-1.002e-3 /s (1.002-1.003e-3
@@ -176,10 +183,11 @@ with H = 0.01 s and the constant hold, the run of 2026-12-14), period 10.50 s, p
 numerical damping (rho_inf 0.6 to 1.0) nor the step control changes the flutter growth rate measurably; the
 growth is the physical thermal-lag mechanism (T1 lag ~21 s against the 10.5 s bending period).
 
-**Cost of a digit.**  In the step tolerance: x2.25 wall time per 10x smaller Fig. 7(b) tip error (log-log fit
-of the tolerance line; 23.5 s at 1e-6 m to 50.6 s for the reference at 1e-8 m with its 0.0025 s cap and
-iterative coupling); the steps grow as tol^(-1/3) while the phase error falls as tol^(2/3).  In the mesh: 4 ->
-10 elements costs ~1.4x and is still the largest converging error.  The communication step costs little at
+**Cost of a digit.**  In the step tolerance: x2.76 wall time per 10x smaller Fig. 7(b) tip error (log-log fit
+of the tolerance line, 04:42; x2.03 in the 02:35 tables, x2.25 before: the fit rides on wall times of runs two
+at a time on a shared machine; 20.7 s at 1e-6 m to 40.8 s for the reference at 1e-8 m with its 0.0025 s cap
+and iterative coupling); the steps grow as tol^(-1/3) while the phase error falls as tol^(2/3).  In the mesh:
+4 -> 10 elements costs ~1.3-1.5x and is still the largest converging error.  The communication step costs little at
 these sizes (the structural sub-steps dominate).  Wall times: 2 runs at a time on 2 shared cores, compare
 within one table only.
 
@@ -199,12 +207,11 @@ accurate than the constant hold at 0.01 s.)
 
 **Recommended defaults (the scenes' defaults).**  `solver.step_tolerance = 1e-6` m (resolves the start
 transient and the amplitude growth; for a pointwise Fig. 7(b) history to a few per cent use 1e-8 m, about
-2.2x the time); `run.communication_step = solver.time_step = 0.04` s with `run.input_hold = "midpoint"`,
+2x the time); `run.communication_step = solver.time_step = 0.04` s with `run.input_hold = "midpoint"`,
 Gauss-Seidel, rho_inf = 0.8 -- set in every heated scene file (`scenes/default.toml`,
 `heated_cantilever.toml`, `deploy_beta*.toml`).  The schema defaults stay at H = 0.01 s with the constant
 hold: that is what any FMI master does with these FMUs (libcosim holds the latest values), so a scene that
-says nothing reproduces them.  Spend the remaining budget on elements.
-"""
+says nothing reproduces them.  Spend the remaining budget on elements."""
 
 
 def main(argv=None) -> int:
