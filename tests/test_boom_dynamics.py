@@ -143,7 +143,7 @@ def test_linear_momentum_is_conserved_to_newton_tolerance(spinning_run):
     accumulated over 10 000 steps.  Scale: |P0| = 5.448 kg m/s (the boom and tip mass, centre of mass
     9 m out, turned about the hub axis).  Assert max |P - P0| / |P0| < 1e-8; measured 1.7e-9 (3.3e-10 at
     dt = 0.02, 6.8e-9 at 0.005: it grows as the step shrinks, like the eps / h^2 residual floor, not like a
-    truncation error); 8.5e-11 since the history predictor and solver.force_tolerance = 1e-6 (2026-12-15)."""
+    truncation error); remeasured 8.5e-11 on 2026-12-15 04:00 (1.3e-10 with solver.force_tolerance = 1e-8)."""
     P, P0 = spinning_run["P"], spinning_run["P"][0]
     assert np.linalg.norm(P0) == pytest.approx(5.448, rel=1e-3)
     assert np.max(np.linalg.norm(P - P0, axis=1)) / np.linalg.norm(P0) < 1e-8
@@ -158,7 +158,7 @@ def test_angular_momentum_has_an_order_two_startup_offset_then_is_conserved(spin
     out, and stays.  (The integrator's perturbed start, initialize(h_start=dt), is meant to remove that
     transient, but on the boom its first step is rejected four times, so it is not a usable check here;
     see the benchmark.  Starting on the steady spin instead removes it: next tests, 1.3e-9 over 0-100 s.)  Asserts: (a) after the start-up, |H(t) - H(5 s)| / |H0| < 1e-8 for 5 <= t <= 100 s
-    (conservation to 1e-8; measured 1.3e-9); (b) the offset is second order: log2 of offset(0.02) /
+    (conservation to 1e-8; measured 1.3e-9, remeasured 7.0e-10 on 2026-12-15 04:00); (b) the offset is second order: log2 of offset(0.02) /
     offset(0.01) at t = 5 s within 2 +- 0.2 (measured 2.00; the dt = 0.02 run covers the first 5 s only);
     (c) at the default dt = 0.01 the whole error stays below 1e-6 |H0| (measured 5.85e-7)."""
     t, H = spinning_run["t"], spinning_run["H"]
