@@ -490,7 +490,6 @@ class BoomStructure:
                                            max_iterations=c.max_newton_iterations)
         self._block_patterns = {}
         self._error_scale_parts = None      # (fixed, slope) arrays of error_scale, built on first use
-        self._error_scale_last = None       # (l, lever arms) of the last call
         self.problem = _BoomProblem(self)
 
     # ---- helpers
@@ -873,8 +872,7 @@ class BoomStructure:
         A material point sits at r + y r_y + z r_z and along the element at N(xi) e with the slope shape
         function l xi (1 - xi)^2 <= 4 l / 27, so: positions 1, r_x 4 l(t)/27, r_y and r_z the section's
         half-size (the stiff cross-section modes then count only by what they move a point of the wall);
-        hub: the axis points 1, the directions u and v the hub radius (a point on its rim).  The array is kept
-        for the next call at the same length (read-only by convention).
+        hub: the axis points 1, the directions u and v the hub radius (a point on its rim).
         """
         if self._error_scale_parts is None:       # the fixed lever arms, and where the slopes r_x sit
             n, c = self.config.elements, self.config
@@ -885,11 +883,9 @@ class BoomStructure:
                 fixed = np.concatenate([np.repeat([1.0, 1.0, c.hub_radius, c.hub_radius], 3), fixed])
                 slope = np.concatenate([np.zeros(12), slope])
             self._error_scale_parts = (fixed, slope)
+        fixed, slope = self._error_scale_parts
         l = self.length(t)[0] / self.config.elements
-        if self._error_scale_last is None or self._error_scale_last[0] != l:    # the same after the stop
-            fixed, slope = self._error_scale_parts
-            self._error_scale_last = (l, fixed + (4.0 * l / 27.0) * slope)
-        return self._error_scale_last[1]
+        return fixed + (4.0 * l / 27.0) * slope
 
     # ---- outputs
     def hub_coordinates(self, state):
