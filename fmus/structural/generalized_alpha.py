@@ -375,15 +375,12 @@ def _equilibration(diag_S, m, g_rows, g_cols, g_vals, groups=None):
     return d
 
 
-def _refined_solve(lu_solve, A, normA, b, check=True):
+def _refined_solve(lu_solve, A, normA, b):
     """y = A^-1 b from the factor's ``lu_solve``; check the normwise backward error, refine once if too large.
 
-    Returns (y, refined).  With ``check`` False the solve is returned unchecked (a factorisation whose first
-    solve passed the check: see ``_SolveCheck``).  Raises NewtonFailure when the error is still above
-    LINEAR_BACKWARD_ERROR_TOL after one refinement."""
+    Returns (y, refined).  Raises NewtonFailure when the error is still above LINEAR_BACKWARD_ERROR_TOL after
+    one refinement."""
     y = lu_solve(b)
-    if not check:
-        return y, False
     for attempt in range(2):
         res = b - A @ y
         scale = normA * _amax(y) + _amax(b)
@@ -411,8 +408,9 @@ class _SolveCheck:
         self.always = False         # the first solve needed refinement
 
     def __call__(self, lu_solve, A, normA, b):
-        check = self.pending or self.always
-        y, refined = _refined_solve(lu_solve, A, normA, b, check)
+        if not (self.pending or self.always):
+            return lu_solve(b)
+        y, refined = _refined_solve(lu_solve, A, normA, b)
         if self.pending:
             self.pending = False
             self.always = refined
