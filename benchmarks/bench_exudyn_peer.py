@@ -73,7 +73,8 @@ BOOMSIM_LADDER = (1e-3, 1e-2, 2.5e-2, 5e-2, 0.1, 0.2, 0.5)
 # Both ANCF beams have linear r_y, r_z, i.e. piecewise-constant curvature: a tip-loaded cantilever is
 # 1/(4 n^2) too stiff (0.25 % at n = 10), so neither reaches 1 % over 30 s against the closed form at 10
 # elements (first-mode phase error ~ 17.9 rad * 0.12 %); finer meshes are run at the coarser steps.
-REFINED_MESHES = {"beam": (20, 40), "boomsim": (20,)}
+REFINED_MESHES = {"beam": (20, 40), "boomsim": (20,), "boomsim-cl": ()}
+BOOMSIM_CODES = {"boomsim": "continuum", "boomsim-cl": "centreline"}    # code name -> boom.bending_strain
 REFINED_MIN_STEP = {"beam": 1e-2, "boomsim": 2.5e-2}   # s, finest step run on the refined meshes
 # Exudyn's default Newton goal (relative 1e-8, absolute 1e-10) is below the round-off floor of this model
 # (residual ~1e-8 N, from EA = 1.9e6 N times round-off, against a 6e-3 N tip force): the solver stalls in the
@@ -319,15 +320,17 @@ def exudyn_mass_rank(element, n_el=ELEMENTS):
 _BOOMSIM_OUTPUT_COST = []    # s per outputs() call, for the report
 
 
-def boomsim_run_once(n_el, dt, t_end):
-    """boomsim's structural kernel on the same case; ((t, z, setup, steps, newton_iterations, rejected), wall, cpu)."""
+def boomsim_run_once(n_el, dt, t_end, bending_strain="continuum"):
+    """boomsim's structural kernel on the same case; ((t, z, setup, steps, newton_iterations, rejected), wall, cpu).
+
+    bending_strain: "continuum" (the paper's strain, code name "boomsim") or "centreline" ("boomsim-cl")."""
     from fmus.structural.assembly import BoomStructure, StructuralConfig, StructuralInputs
 
     t_setup = time.perf_counter()
     config = StructuralConfig(elements=n_el, initial_length=LENGTH, deployment=False, hub="clamped",
                               hub_radius=BOOMSIM_HUB_RADIUS, tip_mass=TIP_MASS, initial_tip_deflection=TIP_DEFLECTION,
                               thermal_loads=False, spin_rate=0.0, time_step=dt, step_tolerance=0.0,
-                              spectral_radius=SPECTRAL_RADIUS,
+                              spectral_radius=SPECTRAL_RADIUS, bending_strain=bending_strain,
                               radius=RADIUS, thickness=THICKNESS, youngs_modulus=YOUNGS_MODULUS,
                               poisson_ratio=POISSON_RATIO, density=DENSITY)
     model = BoomStructure(config)
@@ -361,8 +364,8 @@ def boomsim_run_once(n_el, dt, t_end):
 
 def make_run(code, n_el, dt, t_end, repeat=True, note=""):
     """Run one case (best of REPEATS if fast) and wrap it in a Run."""
-    if code == "boomsim":
-        fn = lambda: boomsim_run_once(n_el, dt, t_end)          # noqa: E731
+    if code in BOOMSIM_CODES:
+        fn = lambda: boomsim_run_once(n_el, dt, t_end, BOOMSIM_CODES[code])   # noqa: E731
     else:
         fn = lambda: exudyn_run_once(code, n_el, dt, t_end)     # noqa: E731
     try:
@@ -496,27 +499,29 @@ def main(argv=None):
                 r = make_run("beam", n_el, dt, window)
                 if r:
                     runs.append(r)
-    # ---- boomsim
-    boom_ref = None
+    # ---- boomsim, with the paper's bending strain and with the centreline one
+    boom_refs = {}
     if not args.skip_boomsim:
         from fmus.structural.assembly import StructuralConfig
         print(f"  boomsim StructuralConfig defaults used as-is: root_joint={getattr(StructuralConfig, 'root_joint', 'n/a')!r}, "
-              f"newton_tolerance={StructuralConfig.newton_tolerance:g}; hub='clamped', hub_radius={BOOMSIM_HUB_RADIUS:g}")
-        for n_el in (ELEMENTS,) + REFINED_MESHES["boomsim"]:
-            for dt in BOOMSIM_LADDER:
-                if n_el == ELEMENTS or dt >= REFINED_MIN_STEP["boomsim"]:
-                    r = make_run("boomsim", n_el, dt, window if (quick and dt < 1e-2) else T_END)
-                    if r:
-                        runs.append(r)
-        full = [r for r in runs if r.code == "boomsim" and r.t_end == T_END and r.elements == ELEMENTS]
-        boom_ref = min(full, key=lambda r: r.dt) if full else None
-        if boom_ref is not None:
-            boom_ref.is_reference = True
+              f"newton_tolerance={StructuralConfig.newton_tolerance:g}; hub='clamped', hub_radius={BOOMSIM_HUB_RADIUS:g}; "
+              f"codes {', '.join(f'{c} = bending_strain {b!r}' for c, b in BOOMSIM_CODES.items())}")
+        for code in BOOMSIM_CODES:
+            for n_el in (ELEMENTS,) + REFINED_MESHES[code]:
+                for dt in BOOMSIM_LADDER:
+                    if n_el == ELEMENTS or dt >= REFINED_MIN_STEP["boomsim"]:
+                        r = make_run(code, n_el, dt, window if (quick and dt < 1e-2) else T_END)
+                        if r:
+                            runs.append(r)
+            full = [r for r in runs if r.code == code and r.t_end == T_END and r.elements == ELEMENTS]
+            if full:
+                boom_refs[code] = min(full, key=lambda r: r.dt)
+                boom_refs[code].is_reference = True
 
     # ---- errors
     for r in runs:
         r.err_exact = max_error(r, ref)
-        own = {"cable": cable_ref, "beam": beam_ref, "boomsim": boom_ref}[r.code] if r.elements == ELEMENTS else None
+        own = {"cable": cable_ref, "beam": beam_ref, **boom_refs}.get(r.code) if r.elements == ELEMENTS else None
         if own is not None and own is not r:
             r.err_own = max_error(r, own)
     print("\n## Work-precision (error = max |z - z_ref| / 1 cm at 0.05 s samples over the simulated window)")
@@ -525,15 +530,15 @@ def main(argv=None):
         if rr is not None:
             print(f"own reference {name}: dt={rr.dt:g} s over {rr.t_end:g} s, wall {rr.wall:.2f} s; "
                   f"its error vs closed form {fmt_e(max_error(rr, ref))}")
-    if boom_ref is not None:
-        coarse = [r for r in runs if r.code == "boomsim" and r.t_end == T_END and r.elements == ELEMENTS
+    for code, boom_ref in boom_refs.items():
+        coarse = [r for r in runs if r.code == code and r.t_end == T_END and r.elements == ELEMENTS
                   and np.isclose(r.dt, 10 * boom_ref.dt)]
-        print(f"own reference boomsim: its finest full-length run, dt={boom_ref.dt:g} s (dt = 1e-4 would take "
+        print(f"own reference {code}: its finest full-length run, dt={boom_ref.dt:g} s (dt = 1e-4 would take "
               f"~{boom_ref.wall * boom_ref.dt / 1e-4:.0f} s)", end="")
         # second order: e(h) ~ |z(10 h) - z(h)| / (10^2 - 1)
         print(f"; Richardson estimate of its own time error |z({10 * boom_ref.dt:g}) - z({boom_ref.dt:g})|/99 = "
               f"{coarse[0].err_own / 99:.1e}" if coarse else "")
-    for code in ("cable", "beam", "boomsim"):
+    for code in ("cable", "beam", *BOOMSIM_CODES):
         pts = [(r.dt, r.err_own) for r in runs if r.code == code and r.elements == ELEMENTS and r.dt <= 2.5e-2
                and r.t_end == T_END and np.isfinite(r.err_own) and r.err_own > 0]
         if len(pts) >= 2:
@@ -553,7 +558,7 @@ def main(argv=None):
     print("|---|---|---:|---:|---:|---:|---:|")
     picks = {}
     for attr, label in (("err_exact", "vs closed form"), ("err_own", "vs own reference (10 el.)")):
-        for code in ("boomsim", "cable", "beam"):
+        for code in (*BOOMSIM_CODES, "cable", "beam"):
             r = cheapest(runs, attr, code, None if attr == "err_exact" else ELEMENTS)
             picks[(attr, code)] = r
             if r is None:
@@ -562,20 +567,21 @@ def main(argv=None):
                 print(f"| {label} | {code} | {r.elements} | {r.dt:g} | {r.wall * r.scale:.3f} "
                       f"| {r.cpu * r.scale:.3f} | {getattr(r, attr):.2e} |")
     print("\n## Ratios (boomsim / peer; < 1 means boomsim is faster)")
-    for attr, label in (("err_exact", "equal accuracy vs closed form"), ("err_own", "equal accuracy vs own ref")):
-        b = picks.get((attr, "boomsim"))
-        for peer in ("cable", "beam"):
-            o = picks.get((attr, peer))
-            if b and o:
-                print(f"- {label}: boomsim/{peer} wall {b.wall * b.scale / (o.wall * o.scale):.3g}, "
-                      f"cpu {b.cpu * b.scale / (o.cpu * o.scale):.3g}")
+    for code in BOOMSIM_CODES:
+        for attr, label in (("err_exact", "equal accuracy vs closed form"), ("err_own", "equal accuracy vs own ref")):
+            b = picks.get((attr, code))
+            for peer in ("cable", "beam"):
+                o = picks.get((attr, peer))
+                if b and o:
+                    print(f"- {label}: {code}/{peer} wall {b.wall * b.scale / (o.wall * o.scale):.3g}, "
+                          f"cpu {b.cpu * b.scale / (o.cpu * o.scale):.3g}")
     at = {c: next((r for r in runs if r.code == c and r.elements == ELEMENTS and r.dt == 1e-3), None)
-          for c in ("boomsim", "cable", "beam")}
-    if at["boomsim"]:
+          for c in (*BOOMSIM_CODES, "cable", "beam")}
+    for code in BOOMSIM_CODES:
         for peer in ("cable", "beam"):
-            if at[peer]:
-                b, o = at["boomsim"], at[peer]
-                print(f"- same step dt = 1e-3 s, 10 elements: boomsim/{peer} wall "
+            if at[code] and at[peer]:
+                b, o = at[code], at[peer]
+                print(f"- same step dt = 1e-3 s, 10 elements: {code}/{peer} wall "
                       f"{b.wall * b.scale / (o.wall * o.scale):.3g}, cpu {b.cpu * b.scale / (o.cpu * o.scale):.3g}")
     print(f"\n## Exudyn with full Newton (useModifiedNewton = False), dt = 1e-3 s, 10 elements, "
           f"{QUICK_WINDOW:g} s scaled to {T_END:g} s")

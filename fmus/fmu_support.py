@@ -181,6 +181,10 @@ CATALOGUE: dict[str, Parameter] = {p.name: p for p in (
     Parameter("boom.root_joint", "clamped-section", "-",
               "Beam-hub joint: 'paper' (Eq. 30 only; the root section may shear) or 'clamped-section' (Eq. 30 plus "
               "r_y1.u = r_z1.u = 0: an Euler-Bernoulli clamp)", choices=("paper", "clamped-section")),
+    Parameter("boom.bending_strain", "continuum", "-",
+              "Bending terms of eps_xx: 'continuum' (the paper's Eq. 21, through the linear r_y, r_z: "
+              "frequencies converge at 2nd order) or 'centreline' (curvature of the cubic centreline, transverse "
+              "shear at the nodes: shear-rigid, 4th order)", choices=("continuum", "centreline")),
     Parameter("solver.thermal_tolerance", 0.05, "K",
               "Largest change of T0, T1, T2 (and departure from linear extrapolation) per thermal sub-step; "
               "inf disables the step control", finite=False),

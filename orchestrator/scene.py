@@ -36,6 +36,7 @@ SPIN_STARTS = ("rigid", "steady")
 HEATING_MODES = ("off", "coupled", "one-way", "prescribed")
 SECTION_SHAPES = ("tube", "rectangle")
 ROOT_JOINTS = ("paper", "clamped-section")
+BENDING_STRAINS = ("continuum", "centreline")
 
 # Relative slack when checking that run.output_step is a whole number of communication steps:
 # both come from decimal TOML literals, so their ratio is integral up to rounding of the last bit.
@@ -132,6 +133,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "expansion_coefficient": _K(float, 1.69e-5, _finite, "finite", "1/K", "thermal expansion alpha_T"),
         "root_joint": _K(str, "clamped-section", _choice(ROOT_JOINTS), "", "",
                          "beam-hub joint: paper (Eq. 30 only) | clamped-section (Eq. 30 + r_y1.u = r_z1.u = 0)"),
+        "bending_strain": _K(str, "continuum", _choice(BENDING_STRAINS), "", "",
+                             "eps_xx bending terms: continuum (paper Eq. 21) | centreline (curvature of the "
+                             "cubic centreline, shear at the nodes: Euler-Bernoulli accuracy, 4th order)"),
         "fmu": _K(str, "", None, "", "", "replacement structural FMU (path); empty: the built BoomStructure"),
     },
     "deployment": {

@@ -17,7 +17,8 @@ TUBE = TubeSection(9.53e-3, 2.03e-4)
 STEEL = BeamMaterial(152.18e9, 0.3, 8026.0, 1.69e-5)
 RECT = RectangleSection.from_area_and_inertia(1.4661e-3, 1.1073e-8)
 ALU = BeamMaterial(68.335e9, 0.3, 2738.6, 2.3e-5)
-RULES = [dict(), dict(shear_integration="full"), dict(n_gauss_axis=5), dict(elasticity="full3d")]
+RULES = [dict(), dict(shear_integration="full"), dict(n_gauss_axis=5), dict(elasticity="full3d"),
+         dict(bending_strain="centreline")]
 
 
 def _deformed(mesh, L, scale, seed=0):
@@ -81,6 +82,7 @@ def test_rectangle_section_of_the_validation_beam():
     (lambda: AncfBeamElements(2, TUBE, STEEL).thermal_forces(np.zeros((2, 24)), 1.0, np.ones(2), 0, 0), "T0"),
     (lambda: AncfBeamElements(2, TUBE, STEEL, shear_integration="none"), "shear_integration"),
     (lambda: AncfBeamElements(2, TUBE, STEEL, n_gauss_axis=2), "n_gauss_axis"),
+    (lambda: AncfBeamElements(2, TUBE, STEEL, bending_strain="elastic-line"), "boom.bending_strain"),
 ])
 def test_bad_input_names_the_parameter(build, key):
     """Bad input raises ValueError whose message names the scene key / parameter."""
@@ -173,11 +175,12 @@ def test_elastic_tangent_matches_finite_differences(rule, section):
     assert np.max(np.abs(Q - Q_fd)) < 1e-6 * np.max(np.abs(Q))
 
 
+@pytest.mark.parametrize("bending", ["continuum", "centreline"])
 @pytest.mark.parametrize("section", [TUBE, RECT], ids=["tube", "rect"])
-def test_thermal_tangent_matches_finite_differences(section):
+def test_thermal_tangent_matches_finite_differences(section, bending):
     """dQ_T/dq vs central differences (Q_T is quadratic in q, so FD is exact up to rounding): 1e-6."""
     mat = STEEL if section is TUBE else ALU
-    el = AncfBeamElements(3, section, mat)
+    el = AncfBeamElements(3, section, mat, bending_strain=bending)
     mesh = BeamMesh(el)
     q_e = mesh.gather(_deformed(mesh, 1.8, 1e-2, seed=5))
     T0, T1, T2 = np.array([290.0, 310.0, 335.0, 300.0]), np.array([0.0, 5.0, 8.0, 9.0]), np.array([1.0, -2, 0, 3])
@@ -189,20 +192,25 @@ def test_thermal_tangent_matches_finite_differences(section):
 
 
 @pytest.mark.parametrize("rule, zero_modes", [(dict(), 6), (dict(shear_integration="full"), 6),
-                                              (dict(n_gauss_axis=5), 6), (dict(shear_integration="gauss2"), 8)])
+                                              (dict(n_gauss_axis=5), 6), (dict(shear_integration="gauss2"), 8),
+                                              (dict(bending_strain="centreline"), 6),
+                                              (dict(shear_integration="nodal"), "6 + 2n")])
 @pytest.mark.parametrize("n", [1, 4])
 def test_free_beam_has_only_rigid_body_modes(rule, zero_modes, n):
     """The unconstrained beam stiffness at the reference state must have exactly 6 zero eigenvalues
     (3 translations, 3 rotations).  The default Lobatto-3 shear rule keeps full rank; a 2-point Gauss
     shear rule ("gauss2") leaves one hourglass mode per bending plane (equal nodal slopes, zero
-    deflection: gamma vanishes at both Gauss points) -- the reason it is not the default.
+    deflection: gamma vanishes at both Gauss points) -- the reason it is not the default; so does the nodal
+    rule with the paper's bending strain, once per element and plane (its centreline bubble is free).  With bending_strain="centreline" (nodal shear by default) that
+    cubic bubble bends the centreline and the beam keeps full rank.
     Zero = below 1e-10 of the largest eigenvalue (the smallest elastic one is ~1e-6 of it)."""
     el = AncfBeamElements(n, TUBE, STEEL, **rule)
     mesh = BeamMesh(el)
     L = 0.75 * n
     _, K = el.elastic_forces(mesh.gather(mesh.reference_configuration(L)), L / n)
     w = np.linalg.eigvalsh(mesh.assemble_dense(K))
-    assert np.sum(np.abs(w) < 1e-10 * w.max()) == zero_modes
+    expected = 6 + 2 * n if zero_modes == "6 + 2n" else zero_modes
+    assert np.sum(np.abs(w) < 1e-10 * w.max()) == expected
     assert w.min() > -1e-10 * w.max()
 
 

@@ -31,11 +31,16 @@ Second order in 1/n (the piecewise-constant curvature of the linear r_y, r_z int
 first three are within 0.5 % from n = 40 on, the first from n = 10 on.  (At n = 80 the rectangle
 error falls faster: the exact Timoshenko-Rayleigh frequencies of the real beam lie slightly below
 Euler-Bernoulli, (h/L)^2 ~ 3e-5.)
+
+With ``bending_strain="centreline"`` (shear-rigid, bending through the cubic centreline) the same errors at
+n = 10 are 2e-7, 1.2e-5, 1.6e-4 (tube) and 4.5e-6, 3.8e-6, 1.7e-4 (rectangle), converging at 4th order to
+the Rayleigh beam (Euler-Bernoulli plus the rotary inertia the element keeps; last test).
 """
 import numpy as np
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from fmus.structural.ancf_beam import AncfBeamElements, BeamMaterial
@@ -88,6 +93,25 @@ def bending_frequencies(elements, L, m_tip, k):
     return np.sqrt(w2[z_share > 0.5][:k])
 
 
+def rotary_inertia_correction(EI, rhoA, rhoI, L, m_tip, omega):
+    """First-order relative frequency shift of rotary inertia rho I (Rayleigh beam) for the exact modes.
+
+    Rayleigh quotient omega^2 = EI int w''^2 / (rho A int w^2 + rho I int w'^2 + m w(L)^2) is stationary at
+    the Euler-Bernoulli mode w = cosh bx - cos bx - s (sinh bx - sin bx), s = (cosh bL + cos bL) /
+    (sinh bL + sin bL) (w''(L) = 0), so d omega / omega = -1/2 rho I int w'^2 / (rho A int w^2 + m w(L)^2)
+    with an O((r_g b)^4) error (r_g^2 = I/A); integrals by scipy quad to 1e-13."""
+    out = []
+    for w in np.atleast_1d(omega):
+        b = (w**2 * rhoA / EI) ** 0.25
+        s = (np.cosh(b * L) + np.cos(b * L)) / (np.sinh(b * L) + np.sin(b * L))
+        phi = lambda x: np.cosh(b * x) - np.cos(b * x) - s * (np.sinh(b * x) - np.sin(b * x))  # noqa: E731
+        dphi = lambda x: b * (np.sinh(b * x) + np.sin(b * x) - s * (np.cosh(b * x) - np.cos(b * x)))  # noqa: E731
+        rot = rhoI * quad(lambda x: dphi(x) ** 2, 0.0, L, epsabs=0.0, epsrel=1e-13, limit=200)[0]
+        trans = rhoA * quad(lambda x: phi(x) ** 2, 0.0, L, epsabs=0.0, epsrel=1e-13, limit=200)[0]
+        out.append(-0.5 * rot / (trans + m_tip * phi(L) ** 2))
+    return np.array(out)
+
+
 def test_exact_frequency_equation_limits():
     """Reference check: mu = 0 gives the classic lam = 1.875104, 4.694091, 7.854757; a heavy tip
     (mu = 1e4) gives omega^2 = 3EI/(m L^3) within 1e-4 (relative correction ~ (33/140)/mu)."""
@@ -138,3 +162,28 @@ def test_y_and_z_bending_coincide_for_the_tube():
     w = np.sqrt(np.sort(w2))
     assert w[0] == pytest.approx(w[1], rel=1e-8) and w[2] == pytest.approx(w[3], rel=1e-8)
     assert w[0] == pytest.approx(bending_frequencies(el, L, 1.5, 1)[0], rel=1e-8)
+
+
+@pytest.mark.parametrize("case", ["tube", "rectangle"])
+def test_centreline_bending_converges_at_fourth_order_to_the_rayleigh_beam(case):
+    """bending_strain="centreline" (shear-rigid, cubic-Hermite curvature): the element is an Euler-Bernoulli
+    beam with the rotary inertia of r_z, so its limit is the Rayleigh beam, omega_EB (1 + d) with d from
+    rotary_inertia_correction (tube -2.1e-7, -5.1e-6, -1.8e-5; rectangle -5.4e-6, -3.8e-5, -9.0e-5).
+    Measured error against it, n = 10 / 20 / 40:
+        tube       1.0e-8 / 8.1e-10 / 1.0e-10,  1.7e-5 / 1.1e-6 / 7.5e-8,  1.7e-4 / 1.1e-5 / 7.8e-7
+        rectangle  8.8e-7 / 6.0e-8 / 5.0e-9,    3.4e-5 / 2.3e-6 / 1.9e-7,  2.6e-4 / 1.8e-5 / 1.5e-6
+    Asserted: the first three within 0.5 % of Euler-Bernoulli at n = 10 (the issue's criterion, met at the
+    element count where the paper strain fails for modes 2 and 3), within 2e-6 of the Rayleigh beam at
+    n = 40, and observed order 3.5 < p < 4.5 on modes 2 and 3 over 10 -> 20 -> 40 (measured 3.6-3.95;
+    mode 1 sits near the eigen-solver's resolution)."""
+    sec, mat, L, m_tip = (TUBE, STEEL, 7.5, 1.5) if case == "tube" else (RECT, ALU, 1.8, 0.0)
+    EI, rhoA = mat.youngs_modulus * sec.I_yy, mat.density * sec.A
+    ex = exact_frequencies(EI, rhoA, L, m_tip, 3)
+    rayleigh = ex * (1.0 + rotary_inertia_correction(EI, rhoA, mat.density * sec.I_yy, L, m_tip, ex))
+    w = {n: bending_frequencies(AncfBeamElements(n, sec, mat, bending_strain="centreline"), L, m_tip, 3)
+         for n in (10, 20, 40)}
+    assert np.all(np.abs(w[10] / ex - 1) < 5e-3)
+    err = {n: np.abs(w[n] / rayleigh - 1) for n in w}
+    assert np.all(err[40] < 2e-6)
+    p = np.log2(np.array([err[10][1:] / err[20][1:], err[20][1:] / err[40][1:]]))
+    assert np.all((p > 3.5) & (p < 4.5))

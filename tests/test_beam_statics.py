@@ -105,6 +105,22 @@ def test_tip_load_matches_beam_theory_over_the_boom_range(L):
         assert delta / bending == pytest.approx(1.0, abs=0.01)
 
 
+@pytest.mark.parametrize("n", [1, 3, 10])
+@pytest.mark.parametrize("L", [0.1, 0.75, 7.5])
+def test_centreline_bending_is_the_nodally_exact_euler_bernoulli_cantilever(L, n):
+    """bending_strain="centreline": eps_xx bends with the centreline curvature r_c'' (cubic Hermite) and the
+    transverse shear is integrated at the nodes only, where it ties r_z to the centreline and carries no
+    energy at equilibrium.  The element is then the shear-rigid Euler-Bernoulli Hermite cubic, which is
+    exact for the cubic deflection of a tip-loaded cantilever: delta = P L^3/(3EI) and tip slope
+    P L^2/(2EI) for any n, also for the stubby L = 0.1 m boom (where the continuum element adds the
+    physical shear flexibility P L/(GA), 3.5 %).  Small load (delta ~ 3e-7 L): tolerance 1e-6."""
+    el, mesh = _tube_mesh(n, bending_strain="centreline")
+    P = 1e-6 * EI / L**2
+    q = solve_static(mesh, L, mesh.reference_configuration(L), CLAMP, _tip_load(mesh, L, P))
+    assert q[-10] == pytest.approx(P * L**3 / (3 * EI), rel=1e-6)
+    assert q[-7] == pytest.approx(P * L**2 / (2 * EI), rel=1e-6)
+
+
 def test_full_3d_law_poisson_locks_and_the_split_does_not():
     """Same cantilever, L = 7.5 m: with the full isotropic law at every section point (no D0/D^nu split)
     the constant-in-(y, z) transverse strains cannot follow -nu eps_xx, and the bending stiffness rises
@@ -160,8 +176,9 @@ def test_uniform_heating_stretches_by_alpha_dT():
     assert np.allclose(0.5 * (np.sum(qq[:, 2] ** 2, axis=1) - 1), -STEEL.poisson_ratio * eT, rtol=1e-9, atol=0)
 
 
+@pytest.mark.parametrize("bending", ["continuum", "centreline"])
 @pytest.mark.parametrize("field", ["T1", "T2", "rectangle T1"])
-def test_small_thermal_gradient_curvature(field):
+def test_small_thermal_gradient_curvature(field, bending):
     """Uniform T1 (sin phi, towards +z) or T2 (cos phi, towards +y) on the clamped 7.5 m tube: thermal moment
     M = E alpha T1 int z sin(phi) dA with int z sin(phi) dA = pi (R_o^3 - R_i^3)/3, so the free curvature is
     kappa = alpha T1 (4/3)(R_o^3 - R_i^3)/(R_o^4 - R_i^4) (= alpha T1/R (1 - h^2/6R^2)), bending away from
@@ -175,7 +192,7 @@ def test_small_thermal_gradient_curvature(field):
     else:
         sec, mat, L, comp = TUBE, STEEL, 7.5, 2 if field == "T1" else 1
         factor = tube_curvature_per_T1() / STEEL.expansion_coefficient
-    el = AncfBeamElements(n, sec, mat)
+    el = AncfBeamElements(n, sec, mat, bending_strain=bending)
     mesh = BeamMesh(el)
     kappa = 0.05 / L
     amp = kappa / (mat.expansion_coefficient * factor)
@@ -196,12 +213,14 @@ def test_elastica_reference_is_consistent():
     assert a[0] == pytest.approx(0.44500, abs=1e-5) and a[2] == pytest.approx(-0.81061, abs=1e-5)
 
 
-def test_large_tip_load_matches_the_elastica():
+@pytest.mark.parametrize("bending", ["continuum", "centreline"])
+def test_large_tip_load_matches_the_elastica(bending):
     """Dead tip load P L^2/EI = 10 on the clamped 7.5 m tube (tip rotation ~ 80 deg), 10 elements,
     2 load steps: tip position vs elastica_tip within 1 % of the tip displacement |u| = 0.98 L
-    (measured 0.57 %; 0.14 % at n = 20, 0.035 % at n = 40: second order)."""
+    (measured 0.57 %; 0.14 % at n = 20, 0.035 % at n = 40: second order; bending_strain="centreline"
+    0.24 % at n = 10)."""
     L, n, alpha = 7.5, 10, 10.0
-    el, mesh = _tube_mesh(n)
+    el, mesh = _tube_mesh(n, bending_strain=bending)
     P = alpha * EI / L**2
     q = solve_static(mesh, L, mesh.reference_configuration(L), CLAMP, _tip_load(mesh, L, -P), load_steps=2)
     ref = elastica_tip(alpha) * L
@@ -230,4 +249,25 @@ def test_thermal_arc_up_to_a_half_circle():
     assert errors[20, np.pi / 2] < 1e-3
     assert errors[20, np.pi] < 1e-3
     orders = np.log2([errors[10, np.pi] / errors[20, np.pi], errors[20, np.pi] / errors[40, np.pi]])
+    assert np.all((orders > 1.8) & (orders < 2.2))
+
+
+def test_thermal_arc_with_the_centreline_bending_strain():
+    """As test_thermal_arc_up_to_a_half_circle with bending_strain="centreline": half-circle tip error/L
+    at n = 10, 20, 40 measured 1.26e-2, 3.18e-3, 7.94e-4 -- second order (asserted 1.8 < order < 2.2)
+    and within 1e-3 at n = 40.  Larger than the paper strain's error (2.2e-3 at n = 10) because the
+    bending strain -z a'.e reads the curvature against the linearly interpolated r_z, whose length
+    drops by xi (1 - xi)(1 - cos Delta) inside a rotated element (the chord c of the paper strain
+    loses only Delta^2/24); at the paper's largest thermal bending, kappa L = 0.12, Delta = 0.012."""
+    L = 7.5
+    errors = []
+    for n in (10, 20, 40):
+        el, mesh = _tube_mesh(n, bending_strain="centreline")
+        kappa = np.pi / L
+        T = (np.full(n + 1, STEEL.reference_temperature), np.full(n + 1, kappa / tube_curvature_per_T1()),
+             np.zeros(n + 1))
+        q = solve_static(mesh, L, mesh.reference_configuration(L), CLAMP, T=T, load_steps=6)
+        errors.append(np.linalg.norm(q[-12:-9] - arc_tip(kappa, L)) / L)
+    assert errors[-1] < 1e-3
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all((orders > 1.8) & (orders < 2.2))

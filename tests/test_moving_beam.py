@@ -23,7 +23,20 @@ static tip-load shape of the initial condition carries 2.5 % of its tip deflecti
 mode 3 (phi_k(L)^2 / beta_k^4 against 1/3), and over the 10 s mode 2 runs ~100 cycles: a few 1e-3 of
 frequency error puts it fully out of phase (up to 2 x 2.5 % of the amplitude), and mode 1's own phase error
 at n = 10 is ~0.2 % x 14 cycles x 2 pi = 17 %.  The issue's "10 elements within 3 %" therefore does not
-hold for this element; 40 elements do, and that is what is tested.
+hold for the paper's strain; 40 elements do, and that is tested.
+
+The remedy: ``bending_strain="centreline"`` (fmus/structural/ancf_beam.py) takes the bending terms of eps_xx
+from the cubic centreline and integrates the transverse shear at the nodes, so the element bends like the
+Euler-Bernoulli Hermite cubic (frequencies at 4th order, mode 1 within 1e-8 of the Rayleigh beam at n = 10;
+tests/test_beam_frequencies.py).  Measured, same cases and reference:
+
+    bending_strain = "centreline"     n = 10, dt = 1.25e-3   6.25e-4   3.125e-4      n = 20, dt = 6.25e-4
+    deploy                                  1.45 %            0.73 %    0.23 %             0.91 %
+    retract                                 1.00 %            0.62 %    0.17 %             0.61 %
+    rotating                                1.43 %            0.84 %    0.23 %             0.91 %
+
+What remains at n = 10 is time error (it falls with dt, and n = 20 is no better); 10 elements at the test's
+dt = 6.25e-4 are tested against the 3 %.
 
 Time step.  The generalized-alpha period error is 0.088 (omega h)^2 per cycle for rho_inf = 0.8 (scalar
 amplification matrix; 1/12 for the trapezoidal rule), which again matters most for mode 2.  At n = 40,
@@ -190,3 +203,19 @@ def test_paper_root_joint_does_not_converge_to_the_euler_bernoulli_clamp():
     assert 1.8 <= np.log2(c10 / c20) <= 2.6 and 1.8 <= np.log2(c20 / c40) <= 2.6
     p20, p40 = err["paper", 20], err["paper", 40]
     assert p20 > 5e-4 and p40 > 2.0 * p20
+
+
+@pytest.mark.parametrize("name", list(MOVING_CASES))
+def test_centreline_bending_meets_the_tolerance_with_10_elements(name):
+    """The three section-3 cases of test_tip_history_matches_the_assumed_modes_reference with the issue's 10
+    elements and bending_strain="centreline", dt = 6.25e-4 s.  Expected: the assumed-modes solution (the
+    Euler-Bernoulli reference this strain converges to at 4th order, module docstring).  Assert
+    max |dz| / max |z_ref| <= 3 %; measured 0.73 %, 0.62 %, 0.84 % (the paper's strain: 20.4 %, 16.3 %,
+    21.5 %), mostly time error (0.23 %, 0.17 % at dt = 3.125e-4)."""
+    model_kw, ref_kw = MOVING_CASES[name]
+    times = np.arange(0.0, DURATION + 1e-9, OUTPUT_STEP)
+    z = tip_history(section3_config(10, MOVING_TIME_STEP, bending_strain="centreline", **model_kw), times)
+    ref = simulate(paper_section3_case(**ref_kw), times, n_modes=REFERENCE_MODES, in_plane=False)["tip_z"]
+    assert z[0] == pytest.approx(5e-3, rel=1e-9)
+    error = np.max(np.abs(z - ref)) / np.max(np.abs(ref))
+    assert error <= HISTORY_TOLERANCE, f"{name}: tip history error {error:.2%}"

@@ -72,6 +72,28 @@ the Table-1 tube, tests/test_beam_statics.py and benchmarks/bench_element.py):
   mode, so >= 3 is enforced).
 Remaining large-rotation error: O(Delta^2) from the chord c = (r_z,k+1 - r_z,k)/l measuring the element
 rotation (half circle: 0.2 % of L at 10 elements; kappa L = 0.12: 2e-7 L).
+
+Bending convergence and ``bending_strain="centreline"`` (not in the paper; default "continuum" = Eq. 21).
+The paper's strain bends through c = d r_z / dx, constant per element, and the shear gamma_zx = a . r_z
+(3 Lobatto points, or exact) holds the quadratic slope a to the linear r_z, so the deflection is a C1
+piecewise quadratic: tip load 1 - 1/(4 n^2) of exact, frequencies O(1/n^2) too high (mode 1 +1.3e-3 on the
+Table-1 tube at n = 10, +1.9e-3 on the section-3 beam, whose 10 s moving-beam history is then 20 % off:
+tests/test_moving_beam.py).  This is the element's interpolation, not locking (no growth with l/R).  The
+variant uses the exact identity a . c = (a . e)' - a' . e (e = r_z, a' = d a/dx = r_c''/l^2 the centreline
+curvature vector; likewise a . b with d = r_y) and drops the derivative of the axis shear: the linear bending
+terms of eps_xx become -y a'.d - z a'.e (a sixth vector f = size a' in X; A_r and K_T gain 1/l^2 parts, the
+row count drops from 42 to 36 at the default rules).  Its transverse shear is integrated at the nodes
+(``shear_integration="nodal"``, the default with it): three points would again force a' to follow the linear
+r_z.  At the nodes the shear ties r_z to the centreline and, with nothing else acting on r_z's tilt, carries
+no energy at equilibrium, so the element is the shear-rigid Euler-Bernoulli Hermite cubic: tip load exact for
+any n (test_beam_statics), frequencies at 4th order to the Rayleigh beam (rotary inertia of r_z kept; mode 1
+within 1e-8 at n = 10 on the tube, test_beam_frequencies), the section-3 histories within 0.6-0.8 % at 10
+elements, all 6 rigid-body modes and no other zero-energy mode.  What it gives up: the transverse shear
+flexibility P L/(GA) (3.5 % of the stubby 0.1 m boom's tip deflection, < 0.1 % from 0.75 m), and
+large-rotation accuracy: -z a'.e reads the curvature against the interpolated r_z, which shortens by
+xi (1 - xi)(1 - cos Delta) inside a rotated element, so a half-circle thermal arc is 1.26e-2 L off at
+n = 10 (2nd order: 7.9e-4 L at n = 40) against 2.2e-3 L with the paper's strain; at the paper's largest
+thermal bending (kappa L = 0.12, Delta = 0.012 per element) both are far below 1e-5 L.
 """
 from __future__ import annotations
 
@@ -82,12 +104,15 @@ import numpy as np
 INERTIA_GAUSS = 5           # Gauss points in xi for M, C, K, G1, G2 and material points: exact (degree <= 6)
 DEFAULT_N_GAUSS_AXIS = 3    # exact for the linearised stiffness (degree-4 integrand in xi)
 MIN_GAUSS_AXIS = 3          # 2 points leave an axial hourglass mode (u' is quadratic in xi)
+BENDING_STRAINS = ("continuum", "centreline")   # eps_xx bending terms: paper (Eq. 21) or centreline curvature
 EIGEN_CUTOFF = 1e-13        # relative size below which a mode of the section stiffness is dropped
 
-_PAIRS = [(p, q) for p in range(5) for q in range(p, 5)]        # 15 products h_pq = X_p . X_q
+_NX = 6                                # X = [a, b, c, d, e, f]
+_PAIRS = [(p, q) for p in range(_NX) for q in range(p, _NX)]    # 21 products h_pq = X_p . X_q
+_NH = len(_PAIRS)
 _PAIR = {pq: i for i, pq in enumerate(_PAIRS)}
-_A, _B, _C, _D, _E = range(5)          # X = [r_x on the axis, dr_x/dy, dr_x/dz, r_y, r_z]
-_H_REF = np.zeros(15)
+_A, _B, _C, _D, _E, _F = range(_NX)    # X = [r_x on the axis, dr_x/dy, dr_x/dz, r_y, r_z, dr_x/dx on the axis]
+_H_REF = np.zeros(_NH)
 for _p in (_A, _D, _E):
     _H_REF[_PAIR[(_p, _p)]] = 1.0      # straight, unstretched: |r_x| = |r_y| = |r_z| = 1, all orthogonal
 _DELTA = np.array([0, 1, 0, 0, 0, 1, 0, 0], dtype=float)        # N2, N6 carry the factor l(t)
@@ -235,9 +260,11 @@ def expand_scalar(m8):
 
 
 def thermal_matrix_at(parts, l):
-    """KT8(l) = l B0 + B1 + B2 / l from ``AncfBeamElements.thermal_matrix_parts`` (n, 8, 8)."""
-    B0, B1, B2 = parts
-    return l * B0 + B1 + B2 / l
+    """KT8(l) = l B0 + B1 + B2 / l (+ B3 / l^2 + B4 / l^3) from ``AncfBeamElements.thermal_matrix_parts``."""
+    KT8 = l * parts[0]
+    for k, Bk in enumerate(parts[1:]):
+        KT8 = KT8 + Bk / l**k
+    return KT8
 
 
 def _check_length(l):
@@ -267,10 +294,10 @@ def _lobatto3():
     return np.array([0.0, 0.5, 1.0]), np.array([1.0, 4.0, 1.0]) / 6.0
 
 
-def _sym5(v):
-    """15-vector of coefficients on h_pq -> symmetric 5x5 W with v . h = 1/2 <W, X X^T>."""
+def _sym(v):
+    """Coefficients on the h_pq (..., 21) -> symmetric 6x6 W with v . h = 1/2 <W, X X^T>."""
     v = np.asarray(v)
-    W = np.zeros(v.shape[:-1] + (5, 5))
+    W = np.zeros(v.shape[:-1] + (_NX, _NX))
     for i, (p, q) in enumerate(_PAIRS):
         if p == q:
             W[..., p, p] = 2.0 * v[..., i]
@@ -311,17 +338,22 @@ class AncfBeamElements:
     (n, 8, 8) with matrix = factor (x) I3 (``scalar=True``, expand with :func:`expand_scalar`).
     """
 
-    def __init__(self, n_elements, section, material, *, shear_integration="reduced",
+    def __init__(self, n_elements, section, material, *, shear_integration=None,
                  n_gauss_axis=DEFAULT_N_GAUSS_AXIS, transverse_integration="nodal",
-                 elasticity="enhanced"):
+                 elasticity="enhanced", bending_strain="continuum"):
         try:
             ok = int(n_elements) == n_elements and int(n_elements) >= 1
         except (TypeError, ValueError):
             ok = False
         if not ok:
             raise ValueError(f"boom.n_elements must be an integer >= 1, got {n_elements!r}")
-        if shear_integration not in ("reduced", "full", "gauss2"):
-            raise ValueError(f"shear_integration must be 'reduced', 'full' or 'gauss2', got {shear_integration!r}")
+        if bending_strain not in BENDING_STRAINS:
+            raise ValueError(f"boom.bending_strain must be one of {BENDING_STRAINS}, got {bending_strain!r}")
+        if shear_integration is None:
+            shear_integration = "nodal" if bending_strain == "centreline" else "reduced"
+        if shear_integration not in ("reduced", "full", "gauss2", "nodal"):
+            raise ValueError("shear_integration must be 'reduced', 'full', 'gauss2' or 'nodal', "
+                             f"got {shear_integration!r}")
         if transverse_integration not in ("nodal", "gauss"):
             raise ValueError(f"transverse_integration must be 'nodal' or 'gauss', got {transverse_integration!r}")
         if elasticity not in ("enhanced", "full3d"):
@@ -341,6 +373,7 @@ class AncfBeamElements:
         self.n_gauss_axis = int(n_gauss_axis)
         self.transverse_integration = transverse_integration
         self.elasticity = elasticity
+        self.bending_strain = bending_strain
         self.s = (self.n - np.arange(self.n)).astype(float)     # n - k + 1 of Eqs. (14)-(15)
         self._setup_inertia()
         self._setup_elastic()
@@ -436,16 +469,22 @@ class AncfBeamElements:
 
     # ---------------------------------------------------------------------------- elastic (Eqs. 20-28)
     def _section_strain_map(self, y, z):
-        """C (npts, 6, 15): Voigt strain [xx, yy, zz, xy, yz, zx] = C (h - h_ref) at section points.
+        """C (npts, 6, 21): Voigt strain [xx, yy, zz, xy, yz, zx] = C (h - h_ref) at section points.
 
-        The rows b, c of X are scaled by the section size, so y and z enter as y/size, z/size.
+        The rows b, c, f of X are scaled by the section size, so y and z enter as y/size, z/size.  With
+        ``bending_strain="centreline"`` the bending terms y a.b, z a.c of eps_xx become -y f.d, -z f.e
+        (the identity a.c = (a.e)' - a'.e without the derivative of the axis shear, see the module notes).
         """
         yh, zh = np.asarray(y) / self.section.size, np.asarray(z) / self.section.size
-        C = np.zeros(yh.shape + (6, 15))
+        C = np.zeros(yh.shape + (6, _NH))
         P = _PAIR
         C[..., 0, P[(_A, _A)]] = 0.5
-        C[..., 0, P[(_A, _B)]] = yh
-        C[..., 0, P[(_A, _C)]] = zh
+        if self.bending_strain == "centreline":
+            C[..., 0, P[(_D, _F)]] = -yh
+            C[..., 0, P[(_E, _F)]] = -zh
+        else:
+            C[..., 0, P[(_A, _B)]] = yh
+            C[..., 0, P[(_A, _C)]] = zh
         C[..., 0, P[(_B, _B)]] = 0.5 * yh**2
         C[..., 0, P[(_B, _C)]] = yh * zh
         C[..., 0, P[(_C, _C)]] = 0.5 * zh**2
@@ -461,12 +500,12 @@ class AncfBeamElements:
         return C
 
     def section_stiffness(self):
-        """Section-integrated 15x15 stiffness matrices of the strain groups and their axial rules.
+        """Section-integrated 21x21 stiffness matrices of the strain groups and their axial rules.
 
         Returns
         -------
         groups : list of (D, rule)
-            D (15, 15) [N]: energy per unit length of the axis = 1/2 (h - h_ref)^T D (h - h_ref)
+            D (21, 21) [N]: energy per unit length of the axis = 1/2 (h - h_ref)^T D (h - h_ref)
             (Eqs. 20, 26, 27); rule = (xi (m,), w (m,)) on [0, 1].  Groups sharing a rule are merged.
         """
         mat, sec = self.material, self.section
@@ -484,6 +523,8 @@ class AncfBeamElements:
             shear = [(D_shear_all, gauss)]
         elif self.shear_integration == "gauss2":
             shear = [(D_shear_all, _gauss(2))]
+        elif self.shear_integration == "nodal":
+            shear = [(D_shear_all, _lobatto2())]
         else:
             shear = [(D_shear_all, _lobatto3())]
         if self.elasticity == "full3d":
@@ -515,21 +556,25 @@ class AncfBeamElements:
         for D, _ in groups:
             lam, V = np.linalg.eigh(0.5 * (D + D.T))
             keep = np.abs(lam) > EIGEN_CUTOFF * np.abs(lam).max()
-            factors.append((np.sqrt(np.abs(lam[keep]))[:, None] * V[:, keep].T, np.sign(lam[keep])))
+            Lt = np.sqrt(np.abs(lam[keep]))[:, None] * V[:, keep].T
+            Lt[:, ~np.any(D != 0.0, axis=0)] = 0.0    # products no strain uses: exact zeros, not eigh's round-off
+            factors.append((Lt, np.sign(lam[keep])))
         # one "row" r per (axial point, retained mode): sigma_r = 1/2 q^T (A_r (x) I3) q - c_r with
-        # A_r = P^T W_r P (8x8) = A0 + A1/l + A2/l^2; rows are independent, so no padding is needed
-        A0, A1, A2, c, sgn, xi_rows = [], [], [], [], [], []
+        # A_r = P^T W_r P (8x8) = sum_k A_k / l^k; rows are independent, so no padding is needed
+        Ak, c, sgn, xi_rows = [[] for _ in range(5)], [], [], []
         for (Lt, sg), (_, (xis, ws)) in zip(factors, groups):
-            P0, P1 = self._p_matrices(xis)
-            for xi, wi, p0, p1 in zip(xis, ws, P0, P1):
-                W = _sym5(np.sqrt(wi) * Lt)                       # (r, 5, 5)
-                A0.append(p0.T @ W @ p0)
-                A1.append(p0.T @ W @ p1 + p1.T @ W @ p0)
-                A2.append(p1.T @ W @ p1)
+            Ps = self._p_matrices(xis)
+            for i, (xi, wi) in enumerate(zip(xis, ws)):
+                W = _sym(np.sqrt(wi) * Lt)                       # (r, 6, 6)
+                for k in range(5):
+                    Ak[k].append(sum(Ps[a][i].T @ W @ Ps[k - a][i] for a in range(3) if 0 <= k - a < 3))
                 c.append(np.sqrt(wi) * Lt @ _H_REF)
                 sgn.append(sg)
                 xi_rows.append(np.full(len(sg), xi))
-        self._A = tuple(np.concatenate(a).reshape(-1, 64) for a in (A0, A1, A2))   # (rows, 64) each
+        Ak = [np.concatenate(a).reshape(-1, 64) for a in Ak]     # (rows, 64) each
+        while len(Ak) > 1 and not np.any(Ak[-1]):               # the continuum strain has no 1/l^3, 1/l^4
+            Ak.pop()
+        self._A = tuple(Ak)
         self._c = np.concatenate(c)
         self._sgn = np.concatenate(sgn)
         self._xi_rows = np.concatenate(xi_rows)
@@ -539,30 +584,38 @@ class AncfBeamElements:
         sec = self.section
         Cx = self._section_strain_map(sec.y, sec.z)[:, 0, :]
         f = np.stack([np.ones_like(sec.weights), sec.sin_phi, sec.cos_phi])
-        mu = np.einsum("s,ks,sa->ka", sec.weights, f, Cx)          # (3, 15)
-        ST = _sym5(mu)                                             # (3, 5, 5)
+        mu = np.einsum("s,ks,sa->ka", sec.weights, f, Cx)          # (3, 21)
+        ST = _sym(mu)                                              # (3, 6, 6)
         self._xi_T, self._w_T = _gauss(self.n_gauss_axis)
-        Q0, Q1 = self._p_matrices(self._xi_T)
-        Q0t, Q1t = Q0.transpose(0, 2, 1)[:, None], Q1.transpose(0, 2, 1)[:, None]
-        Q0, Q1 = Q0[:, None], Q1[:, None]
-        self._PTP = (Q0t @ ST @ Q0, Q0t @ ST @ Q1 + Q1t @ ST @ Q0, Q1t @ ST @ Q1)   # (MT, 3, 8, 8)
+        Qs = [Qk[:, None] for Qk in self._p_matrices(self._xi_T)]
+        PTP = [sum(Qs[a].transpose(0, 1, 3, 2) @ ST @ Qs[k - a] for a in range(3) if 0 <= k - a < 3)
+               for k in range(5)]                                  # (MT, 3, 8, 8): the 1/l^k parts
+        while len(PTP) > 1 and not np.any(PTP[-1]):
+            PTP.pop()
+        self._PTP = tuple(PTP)
 
     def _p_matrices(self, xi):
-        """P = P0 + P1 / l with X = P E, X = [a, size b, size c, r_y, r_z] at each xi, (m, 5, 8) each."""
-        _, d, _ = _phi(xi)
+        """P = P0 + P1 / l + P2 / l^2 with X = P E, X = [a, size b, size c, r_y, r_z, size a'] at each xi.
+
+        Each part has shape (m, 6, 8); a' = d a / d x = r_c'' / l^2 (xi-derivatives) is the centreline's
+        curvature vector, used only by ``bending_strain="centreline"`` (its rows are zero otherwise).
+        """
+        _, d, dd = _phi(xi)
         m = len(xi)
-        P0, P1 = np.zeros((m, 5, 8)), np.zeros((m, 5, 8))
+        P0, P1, P2 = np.zeros((m, _NX, 8)), np.zeros((m, _NX, 8)), np.zeros((m, _NX, 8))
         rs = self.section.size
+        P1[:, _F, 1], P1[:, _F, 5] = rs * dd[:, 1], rs * dd[:, 5]
+        P2[:, _F, 0], P2[:, _F, 4] = rs * dd[:, 0], rs * dd[:, 4]
         P0[:, _A, 1], P0[:, _A, 5] = d[:, 1], d[:, 5]             # N2'/l = phi2', N6'/l = phi6'
         P1[:, _A, 0], P1[:, _A, 4] = d[:, 0], d[:, 4]
         P1[:, _B, 2], P1[:, _B, 6] = -rs, rs
         P1[:, _C, 3], P1[:, _C, 7] = -rs, rs
         P0[:, _D, 2], P0[:, _D, 6] = 1.0 - xi, xi
         P0[:, _E, 3], P0[:, _E, 7] = 1.0 - xi, xi
-        return P0, P1
+        return P0, P1, P2
 
     def _row_matrices(self, l):
-        """A_r = A0 + A1/l + A2/l^2 (rows, 64) at element length l.
+        """A_r = sum_k A_k / l^k (rows, 64) at element length l.
 
         The last result is kept: the residuals and the tangent of one time step all share one l, and on a
         fixed-length boom every call does.
@@ -570,7 +623,9 @@ class AncfBeamElements:
         cache = self._A_cache
         if cache is not None and cache[0] == l:
             return cache[1]
-        A = self._A[0] + self._A[1] / l + self._A[2] / l**2
+        A = self._A[0].copy()
+        for k, Ak in enumerate(self._A[1:], start=1):
+            A += Ak / l**k
         self._A_cache = (l, A)
         return A
 
@@ -681,7 +736,7 @@ class AncfBeamElements:
         return thermal_matrix_at(self.thermal_matrix_parts(T0, T1, T2), _check_length(l))
 
     def thermal_matrix_parts(self, T0, T1, T2):
-        """(B0, B1, B2), each (n, 8, 8), with KT8(l) = l B0 + B1 + B2 / l (``thermal_matrix``).
+        """(B0, B1, B2[, B3, B4]), each (n, 8, 8), with KT8(l) = sum_k B_k l^(1-k) (``thermal_matrix``).
 
         The length enters KT8 only through the slope shape functions (l S_xi) and the 1/l of d/dx, so for
         fixed temperatures the three parts are computed once and every new element length of a deployment

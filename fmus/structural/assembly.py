@@ -70,6 +70,7 @@ class StructuralConfig:
     final_length: float = 7.5
     hub: str = "free"
     root_joint: str = "clamped-section"
+    bending_strain: str = "continuum"  # eps_xx bending terms: "continuum" (paper Eq. 21) or "centreline"
     hub_mass: float = 500.0
     hub_radius: float = 1.5
     hub_height: float = 2.0
@@ -100,6 +101,9 @@ class StructuralConfig:
             raise ValueError(f"boom.section must be one of {SECTIONS}, got {self.section!r}")
         if self.root_joint not in ROOT_JOINTS:
             raise ValueError(f"boom.root_joint must be one of {ROOT_JOINTS}, got {self.root_joint!r}")
+        if self.bending_strain not in ancf_beam.BENDING_STRAINS:
+            raise ValueError(f"boom.bending_strain must be one of {ancf_beam.BENDING_STRAINS}, "
+                             f"got {self.bending_strain!r}")
         if self.hub not in HUB_MODES:
             raise ValueError(f"effects.hub must be one of {HUB_MODES}, got {self.hub!r}")
         if self.spin_start not in SPIN_STARTS:
@@ -449,7 +453,7 @@ class BoomStructure:
         material = ancf_beam.BeamMaterial(c.youngs_modulus, c.poisson_ratio, c.density,
                                           c.expansion_coefficient, c.reference_temperature)
         self.section = section
-        self.elements = ancf_beam.AncfBeamElements(n, section, material)
+        self.elements = ancf_beam.AncfBeamElements(n, section, material, bending_strain=c.bending_strain)
         self.mesh = beam_mesh.BeamMesh(self.elements)
         self.profile = (DeploymentProfile(c.initial_length, c.speed, c.final_length, c.acceleration)
                         if c.deployment else DeploymentProfile(c.initial_length))

@@ -61,6 +61,7 @@ STRUCTURAL_PARAMETERS = (
     P("solver.step_tolerance", "step_tolerance"),
     P("solver.max_newton_iterations", "max_newton_iterations"),
     P("boom.root_joint", "root_joint"),
+    P("boom.bending_strain", "bending_strain"),
 )
 
 STRUCTURAL_INPUTS = (
