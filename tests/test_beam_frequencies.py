@@ -187,3 +187,23 @@ def test_centreline_bending_converges_at_fourth_order_to_the_rayleigh_beam(case)
     assert np.all(err[40] < 2e-6)
     p = np.log2(np.array([err[10][1:] / err[20][1:], err[20][1:] / err[40][1:]]))
     assert np.all((p > 3.5) & (p < 4.5))
+
+
+@pytest.mark.parametrize("L", [0.1, 0.2])
+def test_stubby_boom_shear_flexibility_paper_strain_has_it_centreline_does_not(L):
+    """The section-4 start: the Table-1 tube at L = 0.1 and 0.2 m with its 1.5 kg tip mass (mu = m/(rho A L) =
+    154 and 77: the tip mass dominates).  Expected (derived here): the tip-mass oscillator with the tip
+    compliance of a Timoshenko cantilever, L^3/(3EI) + L/(GA) (the continuum element's shear has no
+    correction factor), has omega_T / omega_EB = 1/sqrt(1 + 3 EI/(GA L^2)) = 1 - 1.726e-2 and 1 - 4.40e-3,
+    to O(1/mu) of the shift.  The paper strain (continuum, n = 40, measured -1.714e-2 and -4.316e-3,
+    converging at 2nd order: n = 80 gives -1.7230e-2) must match it within 2e-4; the centreline strain
+    (n = 10, measured -1.8e-5 and -8.8e-6) stays at Euler-Bernoulli within 1e-4 -- the shear flexibility it
+    lacks, and why it does not suit the section-4 start (module docstring of ancf_beam.py)."""
+    EI, GA = STEEL.youngs_modulus * TUBE.I_yy, STEEL.shear_modulus * TUBE.A
+    ex = exact_frequencies(EI, STEEL.density * TUBE.A, L, 1.5, 1)[0]
+    timoshenko = 1.0 / np.sqrt(1.0 + 3.0 * EI / (GA * L**2)) - 1.0
+    continuum = bending_frequencies(AncfBeamElements(40, TUBE, STEEL), L, 1.5, 1)[0] / ex - 1.0
+    centreline = bending_frequencies(AncfBeamElements(10, TUBE, STEEL, bending_strain="centreline"), L, 1.5, 1)[0] \
+        / ex - 1.0
+    assert continuum == pytest.approx(timoshenko, abs=2e-4)
+    assert abs(centreline) < 1e-4

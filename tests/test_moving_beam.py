@@ -219,3 +219,27 @@ def test_centreline_bending_meets_the_tolerance_with_10_elements(name):
     assert z[0] == pytest.approx(5e-3, rel=1e-9)
     error = np.max(np.abs(z - ref)) / np.max(np.abs(ref))
     assert error <= HISTORY_TOLERANCE, f"{name}: tip history error {error:.2%}"
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("scene", ["moving_beam", "moving_beam_rotating"])
+def test_shipped_scene_reproduces_the_reference_end_to_end(scene, tmp_path):
+    """scenes/moving_beam*.toml as a user runs them: orchestrator + the structural FMU built for 10 elements,
+    bending_strain = "centreline", adaptive steps at solver.step_tolerance = 1e-7 m, outputs every 0.01 s.
+    Expected: the assumed-modes reference (non-rotating; rotating at 2 rad/s with the root on the axis,
+    hub radius 0 as in the scene).  Assert max |dz| / max |z_ref| <= 3 %; measured 1.16 % and 1.23 %
+    (5.6 % at the default step_tolerance 1e-6 m, 20 % with the paper's strain)."""
+    pytest.importorskip("fmpy")
+    pytest.importorskip("pythonfmu")
+    from pathlib import Path
+
+    from orchestrator.master import run
+    from orchestrator.scene import load_scene
+    path = Path(__file__).resolve().parents[1] / "scenes" / f"{scene}.toml"
+    results = run(load_scene(str(path)), tmp_path / "out", cache=tmp_path / "cache")
+    t, z = np.asarray(results["time"]), np.asarray(results["tip_deflection_z"])
+    ref_kw = dict(omega=2.0, hub_radius=0.0) if scene.endswith("rotating") else dict()
+    ref = simulate(paper_section3_case(**ref_kw), t, n_modes=REFERENCE_MODES, in_plane=False)["tip_z"]
+    assert t[-1] == pytest.approx(DURATION)
+    error = np.max(np.abs(z - ref)) / np.max(np.abs(ref))
+    assert error <= HISTORY_TOLERANCE, f"{scene}: tip history error {error:.2%}"

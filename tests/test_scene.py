@@ -255,6 +255,7 @@ def test_shipped_scenes_encode_their_case(name):
         assert (s["boom.initial_length"], s["deployment.speed"], s["deployment.acceleration"]) == (1.8, 0.1, 0.0)
         assert s["deployment.final_length"] == pytest.approx(1.8 + 0.1 * s["run.end_time"])
         assert (s["boom.tip_mass"], s["boom.initial_tip_deflection"], s["run.end_time"]) == (0.0, 0.005, 10.0)
+        assert s["boom.bending_strain"] == "centreline"      # 10 elements within 3 % (test_moving_beam)
         rotating = stem.endswith("rotating")
         assert s["effects.hub"] == ("spin-driven" if rotating else "clamped")
         assert s.spin_rate == pytest.approx(2.0 if rotating else 0.0, rel=1e-12)

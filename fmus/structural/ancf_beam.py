@@ -89,7 +89,12 @@ no energy at equilibrium, so the element is the shear-rigid Euler-Bernoulli Herm
 any n (test_beam_statics), frequencies at 4th order to the Rayleigh beam (rotary inertia of r_z kept; mode 1
 within 1e-8 at n = 10 on the tube, test_beam_frequencies), the section-3 histories within 0.6-0.8 % at 10
 elements, all 6 rigid-body modes and no other zero-energy mode.  What it gives up: the transverse shear
-flexibility P L/(GA) (3.5 % of the stubby 0.1 m boom's tip deflection, < 0.1 % from 0.75 m), and
+flexibility P L/(GA) (3.5 % of the stubby 0.1 m boom's tip deflection, < 0.1 % from 0.75 m; first frequency
+of the Table-1 tube with its tip mass, against the paper strain at n = 80: +1.75 % at L = 0.1 m, +0.44 % at
+0.2 m, +0.07 % at 0.5 m, < 2e-5 from 2 m -- so it does not suit the section-4 start from 0.1 m, where ~100
+cycles at 410 rad/s turn that into a different phase of the out-of-plane vibration: default scene, tip z
+over 0-40 s 44 % of its peak away from the paper strain at n = 80, while n = 10, 20, 40 of either strain
+agree among themselves), and
 large-rotation accuracy: -z a'.e reads the curvature against the interpolated r_z, which shortens by
 xi (1 - xi)(1 - cos Delta) inside a rotated element, so a half-circle thermal arc is 1.26e-2 L off at
 n = 10 (2nd order: 7.9e-4 L at n = 40) against 2.2e-3 L with the paper's strain; at the paper's largest
