@@ -2,7 +2,7 @@
 
 Run from the repository root:
     /tmp/venv/bin/python benchmarks/bench_structure.py timing        # per step / per Newton iteration (~2 min)
-    /tmp/venv/bin/python benchmarks/bench_structure.py moving-beam   # section-3 error vs n and dt (~15 min)
+    /tmp/venv/bin/python benchmarks/bench_structure.py moving-beam   # section-3 error vs n and dt, both strains (~17 min)
     /tmp/venv/bin/python benchmarks/bench_structure.py root-joint    # fixed-length period vs n, both joints
     /tmp/venv/bin/python benchmarks/bench_structure.py momentum      # free-hub momenta vs dt, perturbed start
     /tmp/venv/bin/python benchmarks/bench_structure.py all
@@ -88,23 +88,29 @@ def timing(output_step=0.1):
                   f"tip z = {out['tip_deflection_z']:+.5f} m, residual {out['constraint_residual']:.1e} m")
 
 
-def moving_beam(elements=(10, 20, 40), steps=(1.25e-3, 6.25e-4)):
-    """Section-3 tip-history error vs element count and time step; Richardson split at the finest pair."""
+def moving_beam(elements=(10, 20, 40), steps=(1.25e-3, 6.25e-4),
+                centreline=((10, (1.25e-3, 6.25e-4, 3.125e-4)), (20, (6.25e-4,)))):
+    """Section-3 tip-history error vs element count and time step; Richardson split at the finest pair.
+
+    Then the same cases with boom.bending_strain = "centreline" at the (elements, steps) of ``centreline``."""
     times = np.arange(0.0, 10.0 + 1e-9, 0.01)
     print("Section-3 moving beam: max |z - z_ref| / max |z_ref| over 10 s (reference: 6 assumed modes)")
+    runs = [("continuum", n, steps) for n in elements] + [("centreline", n, st) for n, st in centreline]
     for name, (model_kw, ref_kw) in MOVING_CASES.items():
         ref = simulate(paper_section3_case(**ref_kw), times, n_modes=6, in_plane=False)["tip_z"]
         amp = np.max(np.abs(ref))
-        for n in elements:
+        for strain, n, run_steps in runs:
             z = {}
-            for dt in steps:
+            for dt in run_steps:
                 start = time.perf_counter()
-                z[dt] = tip_history(section3_config(n, dt, **model_kw), times)
+                z[dt] = tip_history(section3_config(n, dt, bending_strain=strain, **model_kw), times)
                 wall = time.perf_counter() - start
-                print(f"  {name:9s} n={n:3d} dt={dt:.3e}: error {np.max(np.abs(z[dt] - ref)) / amp:7.2%}"
+                print(f"  {name:9s} {strain:10s} n={n:3d} dt={dt:.3e}: error {np.max(np.abs(z[dt] - ref)) / amp:7.2%}"
                       f"   ({wall:.0f} s)", flush=True)
-            if len(steps) >= 2:
-                coarse, fine = steps[-2], steps[-1]
+            if strain != "continuum":
+                continue
+            if len(run_steps) >= 2:
+                coarse, fine = run_steps[-2], run_steps[-1]
                 r = (coarse / fine) ** 2
                 z0 = (r * z[fine] - z[coarse]) / (r - 1.0)      # Richardson dt -> 0 (second order)
                 print(f"  {name:9s} n={n:3d} spatial (dt -> 0) {np.max(np.abs(z0 - ref)) / amp:7.2%};"
