@@ -131,16 +131,22 @@ def rotation():
 
 
 def modes():
-    from test_beam_frequencies import bending_frequencies, exact_frequencies
+    from test_beam_frequencies import bending_frequencies, exact_frequencies, rotary_inertia_correction
     cases = [("Table-1 tube, 7.5 m, 1.5 kg tip", TUBE, STEEL, 7.5, 1.5),
              ("section-3 rectangle, 1.8 m", RECT, ALU, 1.8, 0.0)]
     for name, sec, mat, L, m_tip in cases:
-        ex = exact_frequencies(mat.youngs_modulus * sec.I_yy, mat.density * sec.A, L, m_tip, 3)
+        EI, rhoA = mat.youngs_modulus * sec.I_yy, mat.density * sec.A
+        ex = exact_frequencies(EI, rhoA, L, m_tip, 3)
+        rayleigh = ex * (1.0 + rotary_inertia_correction(EI, rhoA, mat.density * sec.I_yy, L, m_tip, ex))
         print(f"== {name}: exact omega = {np.array2string(ex, precision=5)} rad/s; relative error")
-        for n in (5, 10, 20, 40, 80):
-            el = AncfBeamElements(n, sec, mat)
-            w = bending_frequencies(el, L, m_tip, 3)
-            print(f"   n={n:3d}  " + "  ".join(f"{e:+.2e}" for e in w / ex - 1))
+        for strain in ("continuum", "centreline"):
+            print(f"   bending_strain = {strain!r}" + ("  (and against the Rayleigh beam, EB + rotary inertia)"
+                                                      if strain == "centreline" else ""))
+            for n in (5, 10, 20, 40, 80):
+                el = AncfBeamElements(n, sec, mat, bending_strain=strain)
+                w = bending_frequencies(el, L, m_tip, 3)
+                extra = "   |" + "  ".join(f"{e:+.2e}" for e in w / rayleigh - 1) if strain == "centreline" else ""
+                print(f"   n={n:3d}  " + "  ".join(f"{e:+.2e}" for e in w / ex - 1) + extra)
 
 
 if __name__ == "__main__":
