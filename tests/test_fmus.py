@@ -590,6 +590,7 @@ def _bad_cases(name):
     if name == "BoomStructure":
         cases["unknown_hub"] = ("set", "String", {"effects.hub": "wobbly"})
         cases["unknown_spin_start"] = ("set", "String", {"hub.spin_start": "wobbly"})
+        cases["unknown_bending_strain"] = ("set", "String", {"boom.bending_strain": "elastic-line"})
         # the steady-spin start has no tip deflection: rejected when the model is built, naming both keys
         cases["steady_spin_with_deflection"] = ("exit", "String", {"hub.spin_start": "steady"})
     expected = {
@@ -599,6 +600,7 @@ def _bad_cases(name):
         "wrong_elements": ("boom.elements", "7"),
         "unknown_hub": ("effects.hub", "wobbly"),
         "unknown_spin_start": ("hub.spin_start", "wobbly"),
+        "unknown_bending_strain": ("boom.bending_strain", "elastic-line"),
         "steady_spin_with_deflection": ("boom.initial_tip_deflection", "0.001"),
     }
     return cases, expected
@@ -607,7 +609,7 @@ def _bad_cases(name):
 @pytest.mark.parametrize("name", list(WRAPPERS))
 def test_bad_values_fail_the_call_and_the_host_survives(built, tmp_path, name):
     """A NaN input, a negative length, an infinite parameter, a wrong element count and (structure) an unknown
-    hub mode or spin start, or a steady-spin start with the default 1 mm tip deflection, each make the FMI call fail: fmpy raises FMICallException with status fmi2Fatal (4). With
+    hub mode, spin start or bending strain, or a steady-spin start with the default 1 mm tip deflection, each make the FMI call fail: fmpy raises FMICallException with status fmi2Fatal (4). With
     pythonfmu 0.7.0 that is the status of any Python exception; fmi2Error (3) is not reachable from Python.
     The logged message names the variable and the value. An instance that failed 20 times still works after
     a garbage collection, the reference counts of its class, itself and its log queue are unchanged (pythonfmu
