@@ -87,7 +87,7 @@ row count drops from 42 to 36 at the default rules).  Its transverse shear is in
 r_z.  At the nodes the shear ties r_z to the centreline and, with nothing else acting on r_z's tilt, carries
 no energy at equilibrium, so the element is the shear-rigid Euler-Bernoulli Hermite cubic: tip load exact for
 any n (test_beam_statics), frequencies at 4th order to the Rayleigh beam (rotary inertia of r_z kept; mode 1
-within 1e-8 at n = 10 on the tube, test_beam_frequencies), the section-3 histories within 0.6-0.8 % at 10
+within 1.1e-8 at n = 10 on the tube, test_beam_frequencies), the section-3 histories within 0.6-0.85 % at 10
 elements, all 6 rigid-body modes and no other zero-energy mode.  What it gives up: the transverse shear
 flexibility P L/(GA) (3.5 % of the stubby 0.1 m boom's tip deflection, < 0.1 % from 0.75 m; first frequency
 of the Table-1 tube with its tip mass, against the paper strain at n = 80: +1.75 % at L = 0.1 m, +0.44 % at
