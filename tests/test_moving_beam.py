@@ -51,8 +51,9 @@ The two have opposite signs (the elements shorten the periods, the integrator le
 can be smaller than either: 1.37 / 1.39 / 1.32 % at dt = 1.25e-3 (but 3.1 % for deploy at 2.5e-3).  A pass
 should not rest on that cancellation, so the tests use dt = 6.25e-4, where spatial + time error added stay
 below 3 % (2.70 % worst; at dt = 8e-4 the time error is ~0.8 % and the deploy sum would exceed 3 %).
-Measured total at 6.25e-4: 2.11 %, 1.64 %, 2.00 %.  Cost: 16 000 steps at n = 40 per case, 30-45 s on a
-2-core machine (~2 ms per step).
+Measured total at 6.25e-4: 2.11 %, 1.64 %, 2.00 %.  Cost: 16 000 steps at n = 40 per case, 13.5 s for
+deploy on the 2-core machine (2026-12-15; 30-45 s before the speed-up rounds), against 10.9 s for the
+centreline strain's 10 elements in the same session.
 
 Root joint.  ``root_joint="paper"`` (Eq. 30 alone) leaves the root section free to shear; the fixed-length
 period then moves away from the Euler-Bernoulli clamp as the mesh is refined (last test), which is why the
