@@ -81,8 +81,9 @@ Table-1 tube at n = 10, +1.9e-3 on the section-3 beam, whose 10 s moving-beam hi
 tests/test_moving_beam.py).  This is the element's interpolation, not locking (no growth with l/R).  The
 variant uses the exact identity a . c = (a . e)' - a' . e (e = r_z, a' = d a/dx = r_c''/l^2 the centreline
 curvature vector; likewise a . b with d = r_y) and drops the derivative of the axis shear: the linear bending
-terms of eps_xx become -y a'.d - z a'.e (a sixth vector f = size a' in X; A_r and K_T gain 1/l^2 parts, the
-row count drops from 42 to 36 at the default rules).  Its transverse shear is integrated at the nodes
+terms of eps_xx become -y a'.d - z a'.e (a sixth vector f = size a' in X; paired only with d and e, its
+1/l, 1/l^2 parts fall into the existing 1/l, 1/l^2 parts of A_r and K_T; the row count drops from 42 to 36
+at the default rules).  Its transverse shear is integrated at the nodes
 (``shear_integration="nodal"``, the default with it): three points would again force a' to follow the linear
 r_z.  At the nodes the shear ties r_z to the centreline and, with nothing else acting on r_z's tilt, carries
 no energy at equilibrium, so the element is the shear-rigid Euler-Bernoulli Hermite cubic: tip load exact for
@@ -297,6 +298,20 @@ def _lobatto2():
 def _lobatto3():
     """3-point Lobatto (Simpson) rule on [0, 1]: nodes and midpoint."""
     return np.array([0.0, 0.5, 1.0]), np.array([1.0, 4.0, 1.0]) / 6.0
+
+
+def _length_parts(P, W):
+    """The 1/l^k parts, k = 0..4, of P^T W P for P = P0 + P1/l + P2/l^2 (``_p_matrices``: P = [P0, P1, P2],
+    each (..., 6, 8)) and W (..., 6, 6) broadcast against them."""
+    return [sum(np.swapaxes(P[a], -1, -2) @ W @ P[k - a] for a in range(3) if 0 <= k - a < 3) for k in range(5)]
+
+
+def _drop_zero_tail(parts):
+    """The parts without the trailing all-zero ones (the continuum strain has no 1/l^3, 1/l^4 terms)."""
+    parts = list(parts)
+    while len(parts) > 1 and not np.any(parts[-1]):
+        parts.pop()
+    return tuple(parts)
 
 
 def _sym(v):
@@ -571,15 +586,12 @@ class AncfBeamElements:
             Ps = self._p_matrices(xis)
             for i, (xi, wi) in enumerate(zip(xis, ws)):
                 W = _sym(np.sqrt(wi) * Lt)                       # (r, 6, 6)
-                for k in range(5):
-                    Ak[k].append(sum(Ps[a][i].T @ W @ Ps[k - a][i] for a in range(3) if 0 <= k - a < 3))
+                for k, part in enumerate(_length_parts([P[i] for P in Ps], W)):
+                    Ak[k].append(part)
                 c.append(np.sqrt(wi) * Lt @ _H_REF)
                 sgn.append(sg)
                 xi_rows.append(np.full(len(sg), xi))
-        Ak = [np.concatenate(a).reshape(-1, 64) for a in Ak]     # (rows, 64) each
-        while len(Ak) > 1 and not np.any(Ak[-1]):               # the continuum strain has no 1/l^3, 1/l^4
-            Ak.pop()
-        self._A = tuple(Ak)
+        self._A = _drop_zero_tail(np.concatenate(a).reshape(-1, 64) for a in Ak)   # (rows, 64) each
         self._c = np.concatenate(c)
         self._sgn = np.concatenate(sgn)
         self._xi_rows = np.concatenate(xi_rows)
@@ -593,11 +605,7 @@ class AncfBeamElements:
         ST = _sym(mu)                                              # (3, 6, 6)
         self._xi_T, self._w_T = _gauss(self.n_gauss_axis)
         Qs = [Qk[:, None] for Qk in self._p_matrices(self._xi_T)]
-        PTP = [sum(Qs[a].transpose(0, 1, 3, 2) @ ST @ Qs[k - a] for a in range(3) if 0 <= k - a < 3)
-               for k in range(5)]                                  # (MT, 3, 8, 8): the 1/l^k parts
-        while len(PTP) > 1 and not np.any(PTP[-1]):
-            PTP.pop()
-        self._PTP = tuple(PTP)
+        self._PTP = _drop_zero_tail(_length_parts(Qs, ST))        # (MT, 3, 8, 8): the 1/l^k parts
 
     def _p_matrices(self, xi):
         """P = P0 + P1 / l + P2 / l^2 with X = P E, X = [a, size b, size c, r_y, r_z, size a'] at each xi.
@@ -744,8 +752,8 @@ class AncfBeamElements:
         """(B0, B1, B2[, B3, B4]), each (n, 8, 8), with KT8(l) = sum_k B_k l^(1-k) (``thermal_matrix``).
 
         The length enters KT8 only through the slope shape functions (l S_xi) and the 1/l of d/dx, so for
-        fixed temperatures the three parts are computed once and every new element length of a deployment
-        costs three scaled adds.  Raises ValueError for a bad temperature array.
+        fixed temperatures the parts (three, for either bending strain) are computed once and every new element
+        length of a deployment costs one scaled add per part.  Raises ValueError for a bad temperature array.
         """
         mat = self.material
         T = []
