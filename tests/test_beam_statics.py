@@ -228,6 +228,15 @@ def test_large_tip_load_matches_the_elastica(bending):
     assert np.linalg.norm(q[-12:-9] - ref) < 0.01 * u_ref
 
 
+def _thermal_arc_error(n, kL, L=7.5, **rule):
+    """|tip - arc_tip| / L of the clamped tube of length L bent by the uniform T1 whose free curvature is kL / L."""
+    el, mesh = _tube_mesh(n, **rule)
+    kappa = kL / L
+    T = (np.full(n + 1, STEEL.reference_temperature), np.full(n + 1, kappa / tube_curvature_per_T1()), np.zeros(n + 1))
+    q = solve_static(mesh, L, mesh.reference_configuration(L), CLAMP, T=T, load_steps=6)
+    return np.linalg.norm(q[-12:-9] - arc_tip(kappa, L)) / L
+
+
 def test_thermal_arc_up_to_a_half_circle():
     """Uniform T1 bends the clamped 7.5 m tube into an exact circular arc of curvature
     kappa = T1 * tube_curvature_per_T1() (the Green-Lagrange correction is O((kappa R)^2) < 1e-5).
@@ -236,16 +245,8 @@ def test_thermal_arc_up_to_a_half_circle():
     n = 10, 20, 40 (measured 2.16e-3, 5.60e-4, 1.43e-4: order 1.95, 1.97; asserted 1.8 < order < 2.2).
     The error comes from the linear interpolation of r_y, r_z: the chord (r_z,k+1 - r_z,k)/l misses the
     element rotation Delta = kappa l by O(Delta^2)."""
-    L = 7.5
-    errors = {}
-    for n, kLs in ((10, (np.pi,)), (20, (np.pi / 2, np.pi)), (40, (np.pi,))):
-        el, mesh = _tube_mesh(n)
-        for kL in kLs:
-            kappa = kL / L
-            T1 = kappa / tube_curvature_per_T1()
-            T = (np.full(n + 1, STEEL.reference_temperature), np.full(n + 1, T1), np.zeros(n + 1))
-            q = solve_static(mesh, L, mesh.reference_configuration(L), CLAMP, T=T, load_steps=6)
-            errors[n, kL] = np.linalg.norm(q[-12:-9] - arc_tip(kappa, L)) / L
+    errors = {(n, kL): _thermal_arc_error(n, kL)
+              for n, kLs in ((10, (np.pi,)), (20, (np.pi / 2, np.pi)), (40, (np.pi,))) for kL in kLs}
     assert errors[20, np.pi / 2] < 1e-3
     assert errors[20, np.pi] < 1e-3
     orders = np.log2([errors[10, np.pi] / errors[20, np.pi], errors[20, np.pi] / errors[40, np.pi]])
@@ -259,15 +260,7 @@ def test_thermal_arc_with_the_centreline_bending_strain():
     bending strain -z a'.e reads the curvature against the linearly interpolated r_z, whose length
     drops by xi (1 - xi)(1 - cos Delta) inside a rotated element (the chord c of the paper strain
     loses only Delta^2/24); at the paper's largest thermal bending, kappa L = 0.12, Delta = 0.012."""
-    L = 7.5
-    errors = []
-    for n in (10, 20, 40):
-        el, mesh = _tube_mesh(n, bending_strain="centreline")
-        kappa = np.pi / L
-        T = (np.full(n + 1, STEEL.reference_temperature), np.full(n + 1, kappa / tube_curvature_per_T1()),
-             np.zeros(n + 1))
-        q = solve_static(mesh, L, mesh.reference_configuration(L), CLAMP, T=T, load_steps=6)
-        errors.append(np.linalg.norm(q[-12:-9] - arc_tip(kappa, L)) / L)
+    errors = [_thermal_arc_error(n, np.pi, bending_strain="centreline") for n in (10, 20, 40)]
     assert errors[-1] < 1e-3
     orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all((orders > 1.8) & (orders < 2.2))

@@ -59,6 +59,8 @@ Root joint.  ``root_joint="paper"`` (Eq. 30 alone) leaves the root section free 
 period then moves away from the Euler-Bernoulli clamp as the mesh is refined (last test), which is why the
 default is ``"clamped-section"``.
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.optimize import brentq, least_squares
@@ -114,21 +116,28 @@ def tip_history(config, times):
     return np.array(z)
 
 
+def reference_error(times, z, ref_kw):
+    """max |z - z_ref| / max |z_ref| against the assumed-modes solution (out-of-plane) of paper_section3_case."""
+    ref = simulate(paper_section3_case(**ref_kw), times, n_modes=REFERENCE_MODES, in_plane=False)["tip_z"]
+    return np.max(np.abs(z - ref)) / np.max(np.abs(ref))
+
+
+@pytest.mark.parametrize("elements, strain", [(MOVING_ELEMENTS, "continuum"), (10, "centreline")])
 @pytest.mark.parametrize("name", list(MOVING_CASES))
-def test_tip_history_matches_the_assumed_modes_reference(name):
-    """Section-3 beam over 10 s at 40 elements, dt = 6.25e-4 s: deploying 1.8 -> 2.8 m at 0.1 m/s,
-    retracting 2.8 -> 1.8 m at -0.1 m/s, and deploying on a hub spun at 2 rad/s with the root at
-    R = 1.5 m (hub="spin-driven"; reference with omega = 2, hub_radius = 1.5, out-of-plane deflection).
-    Expected: the assumed-modes solution (independent Galerkin model, module docstring).  Assert
-    max |dz| / max |z_ref| <= 3 % (the issue's tolerance); measured 2.11 %, 1.64 %, 2.00 %.  At 10
-    elements the same error is 20.4 %, 16.3 %, 21.5 % and at 20 elements 8.3 %, 6.7 %, 8.5 % (module
-    docstring: why, and the split into spatial and time error)."""
+def test_tip_history_matches_the_assumed_modes_reference(name, elements, strain):
+    """Section-3 beam over 10 s, dt = 6.25e-4 s: deploying 1.8 -> 2.8 m at 0.1 m/s, retracting 2.8 -> 1.8 m at
+    -0.1 m/s, and deploying on a hub spun at 2 rad/s with the root at R = 1.5 m (hub="spin-driven"; reference
+    with omega = 2, hub_radius = 1.5, out-of-plane deflection).  Expected: the assumed-modes solution
+    (independent Galerkin model, module docstring).  Assert max |dz| / max |z_ref| <= 3 % (the issue's
+    tolerance).  Paper strain at 40 elements: measured 2.11 %, 1.64 %, 2.00 % (at 10 elements 20.4 %, 16.3 %,
+    21.5 %, at 20 elements 8.3 %, 6.7 %, 8.5 %: module docstring, why, and the split into spatial and time
+    error).  bending_strain="centreline" at the issue's 10 elements (Euler-Bernoulli, to which it converges at
+    4th order): measured 0.73 %, 0.62 %, 0.84 %, mostly time error (0.23 %, 0.17 % at dt = 3.125e-4)."""
     model_kw, ref_kw = MOVING_CASES[name]
     times = np.arange(0.0, DURATION + 1e-9, OUTPUT_STEP)
-    z = tip_history(section3_config(MOVING_ELEMENTS, MOVING_TIME_STEP, **model_kw), times)
-    ref = simulate(paper_section3_case(**ref_kw), times, n_modes=REFERENCE_MODES, in_plane=False)["tip_z"]
+    z = tip_history(section3_config(elements, MOVING_TIME_STEP, bending_strain=strain, **model_kw), times)
     assert z[0] == pytest.approx(5e-3, rel=1e-9)          # static pre-solve hits the requested deflection
-    error = np.max(np.abs(z - ref)) / np.max(np.abs(ref))
+    error = reference_error(times, z, ref_kw)
     assert error <= HISTORY_TOLERANCE, f"{name}: tip history error {error:.2%}"
 
 
@@ -206,22 +215,6 @@ def test_paper_root_joint_does_not_converge_to_the_euler_bernoulli_clamp():
     assert p20 > 5e-4 and p40 > 2.0 * p20
 
 
-@pytest.mark.parametrize("name", list(MOVING_CASES))
-def test_centreline_bending_meets_the_tolerance_with_10_elements(name):
-    """The three section-3 cases of test_tip_history_matches_the_assumed_modes_reference with the issue's 10
-    elements and bending_strain="centreline", dt = 6.25e-4 s.  Expected: the assumed-modes solution (the
-    Euler-Bernoulli reference this strain converges to at 4th order, module docstring).  Assert
-    max |dz| / max |z_ref| <= 3 %; measured 0.73 %, 0.62 %, 0.84 % (the paper's strain: 20.4 %, 16.3 %,
-    21.5 %), mostly time error (0.23 %, 0.17 % at dt = 3.125e-4)."""
-    model_kw, ref_kw = MOVING_CASES[name]
-    times = np.arange(0.0, DURATION + 1e-9, OUTPUT_STEP)
-    z = tip_history(section3_config(10, MOVING_TIME_STEP, bending_strain="centreline", **model_kw), times)
-    ref = simulate(paper_section3_case(**ref_kw), times, n_modes=REFERENCE_MODES, in_plane=False)["tip_z"]
-    assert z[0] == pytest.approx(5e-3, rel=1e-9)
-    error = np.max(np.abs(z - ref)) / np.max(np.abs(ref))
-    assert error <= HISTORY_TOLERANCE, f"{name}: tip history error {error:.2%}"
-
-
 @pytest.mark.integration
 @pytest.mark.parametrize("scene", ["moving_beam", "moving_beam_rotating"])
 def test_shipped_scene_reproduces_the_reference_end_to_end(scene, tmp_path):
@@ -232,15 +225,12 @@ def test_shipped_scene_reproduces_the_reference_end_to_end(scene, tmp_path):
     (5.6 % at the default step_tolerance 1e-6 m, 20 % with the paper's strain)."""
     pytest.importorskip("fmpy")
     pytest.importorskip("pythonfmu")
-    from pathlib import Path
-
     from orchestrator.master import run
     from orchestrator.scene import load_scene
     path = Path(__file__).resolve().parents[1] / "scenes" / f"{scene}.toml"
     results = run(load_scene(str(path)), tmp_path / "out", cache=tmp_path / "cache")
     t, z = np.asarray(results["time"]), np.asarray(results["tip_deflection_z"])
     ref_kw = dict(omega=2.0, hub_radius=0.0) if scene.endswith("rotating") else dict()
-    ref = simulate(paper_section3_case(**ref_kw), t, n_modes=REFERENCE_MODES, in_plane=False)["tip_z"]
     assert t[-1] == pytest.approx(DURATION)
-    error = np.max(np.abs(z - ref)) / np.max(np.abs(ref))
+    error = reference_error(t, z, ref_kw)
     assert error <= HISTORY_TOLERANCE, f"{scene}: tip history error {error:.2%}"
