@@ -513,3 +513,17 @@ def test_deploying_boom_vibration_grows_as_the_adiabatic_invariant_says():
             i = np.argmax(np.abs(r[sel, 2]))
             ratio = abs(r[sel, 2][i]) / adiabatic_tip_amplitude(r[sel, 1][i])
             assert low <= ratio <= high, (tol, t0, ratio)
+
+
+def test_work_budget_stops_advance_with_the_state_unchanged():
+    """max_attempts bounds one advance call (the FMU's hang guard): 1 s at h <= 0.01 s needs >= 100 attempts,
+    so a budget of 5 raises StructuralWorkBudgetError naming the budget; the same call without it reaches 1 s."""
+    from fmus.structural.assembly import StructuralWorkBudgetError
+
+    model = BoomStructure(StructuralConfig(elements=2, time_step=0.01, step_tolerance=0.0))
+    state = model.initial_state()
+    inputs = model._neutral_inputs()
+    with pytest.raises(StructuralWorkBudgetError, match="5 step attempts"):
+        model.advance(state, 1.0, inputs, max_attempts=5)
+    assert state.alpha.t == 0.0
+    assert model.advance(state, 1.0, inputs, max_attempts=200).alpha.t == pytest.approx(1.0, abs=1e-12)

@@ -29,7 +29,8 @@ import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
 from fmus.structural import ancf_beam, beam_mesh, rigid_hub, sections
 from fmus.structural.deployment import DeploymentProfile
-from fmus.structural.generalized_alpha import AlphaState, GeneralizedAlpha, NewtonFailure, SaddleLayout
+from fmus.structural.generalized_alpha import (AlphaState, GeneralizedAlpha, NewtonFailure, SaddleLayout,
+                                               WorkBudgetExceeded)
 
 HUB_MODES = ("clamped", "free", "spin-driven")
 ROOT_JOINTS = ("paper", "clamped-section")
@@ -45,6 +46,10 @@ H_MIN_FRACTION_ADAPTIVE = 2.0**-20   # the same with adaptive steps: the error c
 
 class StructuralSolverError(RuntimeError):
     """The structural solver could not advance (Newton failed down to the smallest sub-step)."""
+
+
+class StructuralWorkBudgetError(StructuralSolverError):
+    """``advance`` used its ``max_attempts`` budget of step attempts before t_end (the state is not advanced)."""
 
 
 @dataclass(frozen=True)
@@ -841,8 +846,13 @@ class BoomStructure:
         return StructuralState(alpha=alpha)
 
     # ---- time stepping
-    def advance(self, state: StructuralState, t_end: float, inputs: StructuralInputs) -> StructuralState:
-        """Integrate from state.alpha.t to t_end with sub-steps of at most solver.time_step."""
+    def advance(self, state: StructuralState, t_end: float, inputs: StructuralInputs, *,
+                max_attempts: int | None = None) -> StructuralState:
+        """Integrate from state.alpha.t to t_end with sub-steps of at most solver.time_step.
+
+        ``max_attempts`` bounds the step attempts (accepted and rejected) of this call: past it
+        ``StructuralWorkBudgetError`` is raised, so that a caller (the FMU's fmi2DoStep) cannot hang.
+        """
         self.check_inputs(inputs)
         if not np.isfinite(t_end) or t_end < state.alpha.t:
             raise ValueError(f"cannot advance from t={state.alpha.t} to t={t_end}")
@@ -861,7 +871,10 @@ class BoomStructure:
                                                    h_min=h * (H_MIN_FRACTION_ADAPTIVE if adaptive
                                                               else H_MIN_FRACTION),
                                                    tolerance=self.config.step_tolerance if adaptive else None,
-                                                   error_scale=self.error_scale if adaptive else None)
+                                                   error_scale=self.error_scale if adaptive else None,
+                                                   max_attempts=max_attempts)
+        except WorkBudgetExceeded as exc:
+            raise StructuralWorkBudgetError(f"structural solver stopped: {exc}") from exc
         except NewtonFailure as exc:
             raise StructuralSolverError(f"structural solver failed: {exc}") from exc
         if not np.all(np.isfinite(alpha.q)):

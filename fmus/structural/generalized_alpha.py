@@ -151,6 +151,10 @@ class NewtonFailure(RuntimeError):
         self.info = info
 
 
+class WorkBudgetExceeded(NewtonFailure):
+    """``advance`` used its step-attempt budget before reaching t_end (a hang guard, not a Newton failure)."""
+
+
 @dataclass
 class AlphaState:
     """Integrator state at time t: coordinates q, velocities v, true accelerations a, auxiliary accelerations
@@ -1003,7 +1007,7 @@ class GeneralizedAlpha:
         return self.beta + 0.5 * (self.alpha_m - self.alpha_f) - 1.0 / 6.0
 
     def advance(self, problem, state: AlphaState, t_end, h, *, h_min=None, tolerance=None,
-                error_scale=None) -> tuple[AlphaState, AdvanceStats]:
+                error_scale=None, max_attempts=None) -> tuple[AlphaState, AdvanceStats]:
         """Integrate from state.t to exactly t_end with steps <= h; halve on Newton failure.
 
         Two step-size policies:
@@ -1035,6 +1039,9 @@ class GeneralizedAlpha:
             Lever arm of each coordinate [m per coordinate unit]: weights the local error (``local_error``) and
             Newton's increment test (module docstring), so that a slope or a cross-section gradient counts by
             the displacement it gives a material point.  None: unweighted.
+        max_attempts : int, optional
+            Work budget: the most step attempts (accepted and rejected) this call may make; one more raises
+            ``WorkBudgetExceeded`` with the state reached.  None: no limit.
 
         Returns
         -------
@@ -1044,6 +1051,8 @@ class GeneralizedAlpha:
         ------
         NewtonFailure
             when a step fails at h_min (message gives t and the reason).
+        WorkBudgetExceeded
+            when ``max_attempts`` step attempts did not reach t_end.
         """
         h = float(h)
         t_end = float(t_end)
@@ -1084,6 +1093,12 @@ class GeneralizedAlpha:
             else:
                 t_next = state.t + h_cur
             h_try = t_next - state.t
+            if max_attempts is not None and stats.steps + stats.rejected >= max_attempts:
+                self._fill(stats, c0, t_start)
+                raise WorkBudgetExceeded(f"generalized-alpha stopped at t={state.t:.9g} s after {max_attempts} step "
+                                         f"attempts (the work budget of one call), {t_end - state.t:.3g} s short "
+                                         f"of t_end={t_end:.9g} s; last step h={h_try:.3g} s",
+                                         t=state.t, h=h_try, reason="work budget")
             scale = error_scale(t_next) if callable(error_scale) else error_scale
             try:
                 new_state, info = self._step_to(problem, state, t_next, scale)
@@ -1148,4 +1163,4 @@ class GeneralizedAlpha:
         stats.time_total = time.perf_counter() - t_start
 
 
-__all__ = ["AlphaState", "StepInfo", "AdvanceStats", "NewtonFailure", "GeneralizedAlpha", "DAEProblem", "SaddleLayout"]
+__all__ = ["AlphaState", "StepInfo", "AdvanceStats", "NewtonFailure", "WorkBudgetExceeded", "GeneralizedAlpha", "DAEProblem", "SaddleLayout"]
