@@ -12,7 +12,17 @@ Each FMU ships, as pythonfmu project files in ``resources/``:
   There is **no** ``fmus/__init__.py``, so ``fmus`` stays a namespace package, and two FMUs loaded in one process
   merge ``fmus.structural`` and ``fmus.thermal``;
 - ``requirements.txt`` (numpy, scipy) and ``boomsim_build.json``, the build record: element count, source hash
-  and the SHA-256 of every shipped kernel file.
+  and the SHA-256 of every shipped kernel file;
+- ``fmus/fmu_boot.py`` as ``<script>_boot.py`` and ``boomsim_python.json``, the record of the *target Python*
+  (``--python``, default the interpreter running the build): version, prefix, standard-library folders,
+  site-packages, libpython, numpy/scipy versions. The wrapper script imports the boot module first; in a host
+  without Python it puts that standard library and those site-packages on ``sys.path`` before numpy is imported.
+
+The Linux binary (pythonfmu's ``libpythonfmu-export.so``, not linked against libpython) is patched with the
+``patchelf`` wheel: DT_NEEDED gains the target's libpython soname (``libpython3.11.so.1.0``) and DT_RUNPATH its
+``LIBDIR``. A host with no Python then loads libpython with the FMU; a Python host already has it loaded under
+that soname, so nothing is loaded twice. A target Python without a shared libpython (built without
+``--enable-shared``) leaves the binary unpatched, with a warning: such an FMU runs in Python hosts only.
 
 After pythonfmu has written the FMU, ``modelDescription.xml`` gets the ``<ModelStructure>`` that pythonfmu leaves
 incomplete. ``<Outputs>`` lists every output with ``dependencies=""``: in co-simulation an output at the end of
@@ -42,6 +52,28 @@ REPO = Path(__file__).resolve().parent
 DEFAULT_OUT = REPO / "build" / "fmus"
 DEFAULT_ELEMENTS = 10
 SUPPORT_SOURCE = REPO / "fmus" / "fmu_support.py"
+BOOT_SOURCE = REPO / "fmus" / "fmu_boot.py"
+PYTHON_RECORD = "boomsim_python.json"             # fmu_boot.RECORD_FILE
+PYTHON_QUERY = r"""
+import importlib.metadata as md, json, os, site, sys, sysconfig
+def version(name):
+    try:
+        return md.version(name)
+    except md.PackageNotFoundError:
+        return None
+bases = [os.path.join(p, "lib") for p in {sys.base_prefix, sys.base_exec_prefix}]
+sites = [p for p in site.getsitepackages() if os.path.isdir(p)]
+stdlib = [p for p in sys.path[1:] if any(p.startswith(b) for b in bases) and p not in sites
+          and not p.endswith(("site-packages", "dist-packages"))]
+cv = sysconfig.get_config_var
+print(json.dumps({
+    "executable": sys.executable, "version": "%d.%d.%d" % sys.version_info[:3],
+    "version_info": list(sys.version_info[:3]), "prefix": sys.prefix, "base_prefix": sys.base_prefix,
+    "stdlib": stdlib, "stdlib_dir": sysconfig.get_path("stdlib"), "site": sites,
+    "shared": bool(cv("Py_ENABLE_SHARED")), "libdir": cv("LIBDIR"), "soname": cv("INSTSONAME"),
+    "ldlibrary": cv("LDLIBRARY"), "platform": sysconfig.get_platform(),
+    "packages": {n: version(n) for n in ("numpy", "scipy", "numba", "pythonfmu")}}))
+"""
 REQUIREMENTS = "numpy>=1.24\nscipy>=1.10\n"      # as in pyproject.toml
 
 #: FMU name -> (wrapper script relative to the repository, kernel subpackage it ships).
@@ -61,7 +93,7 @@ def kernel_files(subpackage: str) -> list[Path]:
 
 def source_files() -> list[Path]:
     """Every file whose content goes into an FMU, plus this build script."""
-    files = {SUPPORT_SOURCE, Path(__file__).resolve()}
+    files = {SUPPORT_SOURCE, BOOT_SOURCE, Path(__file__).resolve()}
     for script, sub in FMUS.values():
         files.add(REPO / script)
         files.update(kernel_files(sub))
@@ -89,7 +121,8 @@ def fmu_build_info(fmu: str | os.PathLike) -> dict:
 
 
 def build_all(elements: int = DEFAULT_ELEMENTS, out_dir: str | os.PathLike = DEFAULT_OUT,
-              only: list[str] | tuple[str, ...] | None = None) -> dict[str, Path]:
+              only: list[str] | tuple[str, ...] | None = None,
+              python: str | os.PathLike | None = None) -> dict[str, Path]:
     """Build the FMUs for ``elements`` boom elements into ``out_dir``, in a child process.
 
     Parameters
@@ -100,6 +133,9 @@ def build_all(elements: int = DEFAULT_ELEMENTS, out_dir: str | os.PathLike = DEF
         Destination folder (created). Existing FMUs of the same name are replaced atomically.
     only : sequence of str, optional
         Subset of ``FMUS`` to build (default: all four).
+    python : path, optional
+        The Python the FMUs are to use in a host without Python: an interpreter, a venv folder or an
+        installation prefix (default: this interpreter). It needs numpy and scipy (``target_python``).
 
     Returns
     -------
@@ -111,6 +147,8 @@ def build_all(elements: int = DEFAULT_ELEMENTS, out_dir: str | os.PathLike = DEF
     out = Path(out_dir).resolve()
     cmd = [sys.executable, str(Path(__file__).resolve()), "--elements", str(int(elements)),
            "--out", str(out), "--only", *names]
+    if python is not None:
+        cmd += ["--python", str(python)]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     if proc.returncode != 0:
         raise RuntimeError(f"building {', '.join(names)} failed (exit {proc.returncode}):\n{proc.stderr}")
@@ -130,16 +168,88 @@ def _check_elements(elements) -> None:
         raise ValueError(f"boom.elements must be an integer >= 1, got {elements!r}")
 
 
-def _build_here(elements: int, out_dir: Path, names: list[str]) -> dict[str, Path]:
+def _interpreter(python: str | os.PathLike) -> Path:
+    """The executable for ``--python``: an interpreter file, or ``bin/python3`` of a venv or prefix folder."""
+    path = Path(python).expanduser()
+    if path.is_dir():
+        for name in ("python3", "python"):
+            if (path / "bin" / name).is_file():
+                return (path / "bin" / name).absolute()
+        raise ValueError(f"--python {python}: the folder has no bin/python3")
+    if not path.is_file():
+        raise ValueError(f"--python {python}: no such interpreter")
+    return path.absolute()
+
+
+def target_python(python: str | os.PathLike | None = None) -> dict:
+    """Describe the Python an FMU will use in a host without Python (the record ``boomsim_python.json``).
+
+    Runs the interpreter (``python``: a file, a venv or a prefix; default ``sys.executable``) and records its
+    version, prefixes, standard-library entries of ``sys.path``, site-packages, libpython and the versions of
+    numpy, scipy, numba and pythonfmu there.
+
+    Raises
+    ------
+    ValueError
+        The interpreter does not run, is older than 3.11, or lacks numpy or scipy.
+    """
+    exe = Path(sys.executable) if python is None else _interpreter(python)
+    try:
+        proc = subprocess.run([str(exe), "-c", PYTHON_QUERY], capture_output=True, text=True, timeout=60,
+                              env={k: v for k, v in os.environ.items() if not k.startswith("PYTHON")})
+    except OSError as exc:
+        raise ValueError(f"--python {exe}: cannot run it ({exc})") from None
+    if proc.returncode != 0:
+        raise ValueError(f"--python {exe}: it failed to describe itself:\n{proc.stderr[-2000:]}")
+    info = json.loads(proc.stdout)
+    if tuple(info["version_info"][:2]) < (3, 11):
+        raise ValueError(f"--python {exe}: Python {info['version']} is older than 3.11 (pyproject.toml)")
+    missing = [n for n in ("numpy", "scipy") if not info["packages"][n]]
+    if missing:
+        raise ValueError(f"--python {exe}: {' and '.join(missing)} not installed there "
+                         f"({exe} -m pip install numpy scipy)")
+    return info
+
+
+def _patchelf() -> str:
+    """The patchelf executable (the ``patchelf`` wheel puts it next to this interpreter)."""
+    found = shutil.which("patchelf", path=os.pathsep.join([str(Path(sys.executable).parent),
+                                                           os.environ.get("PATH", "")]))
+    if found is None:
+        raise RuntimeError("patchelf not found: install the patchelf wheel (pip install patchelf), "
+                           "a dependency in pyproject.toml")
+    return found
+
+
+def link_libpython(binary: bytes, target: dict) -> bytes:
+    """The Linux FMU binary with the target's libpython as DT_NEEDED and its LIBDIR as DT_RUNPATH."""
+    with tempfile.TemporaryDirectory(prefix="boomsim_patchelf_") as tmp:
+        so = Path(tmp) / "fmu.so"
+        so.write_bytes(binary)
+        tool = _patchelf()
+        needed = subprocess.run([tool, "--print-needed", str(so)], capture_output=True, text=True,
+                                check=True).stdout.split()
+        cmd = [tool, "--set-rpath", target["libdir"]]
+        if target["soname"] not in needed:
+            cmd += ["--add-needed", target["soname"]]
+        subprocess.run(cmd + [str(so)], capture_output=True, text=True, check=True)
+        return so.read_bytes()
+
+
+def _build_here(elements: int, out_dir: Path, names: list[str], python=None) -> dict[str, Path]:
     """Build in this process (the command line; ``build_all`` calls it in a child)."""
     if str(REPO) not in sys.path:
         sys.path.insert(0, str(REPO))   # the wrapper scripts import fmus.<kernel> as the tests do
+    target = target_python(python)
+    if not (target["shared"] and target["soname"] and target["libdir"]):
+        print(f"warning: {target['executable']} has no shared libpython (built without --enable-shared): the "
+              f"FMUs are not linked to libpython and run in Python hosts only (docs/fmus.md)", file=sys.stderr)
     out_dir.mkdir(parents=True, exist_ok=True)
     digest = source_hash()
-    return {name: _build_one(name, elements, out_dir, digest) for name in names}
+    return {name: _build_one(name, elements, out_dir, digest, target) for name in names}
 
 
-def _build_one(name: str, elements: int, out_dir: Path, digest: str) -> Path:
+def _build_one(name: str, elements: int, out_dir: Path, digest: str, target: dict) -> Path:
     from pythonfmu import FmuBuilder, __version__ as pythonfmu_version
 
     script_rel, sub = FMUS[name]
@@ -152,6 +262,10 @@ def _build_one(name: str, elements: int, out_dir: Path, digest: str) -> Path:
             shutil.copy2(f, stage / "fmus" / sub / f.name)
         support = stage / f"{script.stem}_support.py"
         shutil.copy2(SUPPORT_SOURCE, support)
+        boot = stage / f"{script.stem}_boot.py"
+        shutil.copy2(BOOT_SOURCE, boot)
+        record = stage / PYTHON_RECORD
+        record.write_text(json.dumps(target, indent=2), encoding="utf-8")
         (stage / "requirements.txt").write_text(REQUIREMENTS, encoding="utf-8")
         info = {
             "model": name,
@@ -164,17 +278,21 @@ def _build_one(name: str, elements: int, out_dir: Path, digest: str) -> Path:
         (stage / "boomsim_build.json").write_text(json.dumps(info, indent=2), encoding="utf-8")
         built = FmuBuilder.build_FMU(
             script, dest=Path(tmp) / f"{name}.fmu",
-            project_files=[stage / "fmus", support, stage / "requirements.txt", stage / "boomsim_build.json"],
+            project_files=[stage / "fmus", support, boot, record, stage / "requirements.txt",
+                           stage / "boomsim_build.json"],
             canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         final = out_dir / f"{name}.fmu"
         partial = out_dir / f".{name}.fmu.partial"
-        _write_with_model_structure(Path(built), partial)
+        _write_with_model_structure(Path(built), partial, target)
         os.replace(partial, final)
     return final
 
 
-def _write_with_model_structure(src: Path, dst: Path) -> None:
-    """Copy the FMU zip, replacing ``<ModelStructure>`` in modelDescription.xml (see the module docstring)."""
+def _write_with_model_structure(src: Path, dst: Path, target: dict | None = None) -> None:
+    """Copy the FMU zip, replacing ``<ModelStructure>`` in modelDescription.xml (see the module docstring).
+
+    With a ``target`` (``target_python``) that has a shared libpython, the Linux binary is linked to it
+    (``link_libpython``)."""
     with zipfile.ZipFile(src) as zin:
         root = ET.fromstring(zin.read("modelDescription.xml"))
         variables = root.find("ModelVariables").findall("ScalarVariable")
@@ -195,8 +313,11 @@ def _write_with_model_structure(src: Path, dst: Path) -> None:
         ET.indent(root, space="  ")
         xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
         with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+            link = target is not None and target["shared"] and target["soname"] and target["libdir"]
             for item in zin.infolist():
                 data = xml if item.filename == "modelDescription.xml" else zin.read(item.filename)
+                if link and item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
+                    data = link_libpython(data, target)
                 zout.writestr(item.filename, data)
 
 
@@ -212,12 +333,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="output folder (default build/fmus in the repository)")
     parser.add_argument("--only", nargs="+", choices=list(FMUS), metavar="NAME",
                         help=f"build only these ({', '.join(FMUS)})")
+    parser.add_argument("--python", metavar="PATH",
+                        help="the Python the FMUs use in a host without Python: an interpreter, a venv or an "
+                             "installation prefix, with numpy and scipy (default: this interpreter)")
     args = parser.parse_args(argv)
     try:
         _check_elements(args.elements)
+        if args.python is not None:
+            target_python(args.python)          # fail before building, with the reason
     except ValueError as err:
         parser.error(str(err))
-    for name, path in _build_here(args.elements, args.out.resolve(), _check_names(args.only)).items():
+    for name, path in _build_here(args.elements, args.out.resolve(), _check_names(args.only),
+                                  args.python).items():
         print(f"{name}: {path}")
     return 0
 

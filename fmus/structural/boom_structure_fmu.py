@@ -12,6 +12,11 @@ Conversions done here:
   and the brief names no separate key;
 - hub_attitude_angle: kernel [rad] -> FMI [deg], as plotted in Fig. 9.
 """
+try:  # inside the FMU: the recorded Python's stdlib and packages go on sys.path before numpy (fmu_boot.py)
+    import boom_structure_fmu_boot  # noqa: F401
+except ModuleNotFoundError as err:
+    if err.name != "boom_structure_fmu_boot":
+        raise
 import math
 
 try:  # inside the FMU, build_fmus.py ships fmus/fmu_support.py under this per-FMU module name

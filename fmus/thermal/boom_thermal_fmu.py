@@ -4,6 +4,11 @@ Inputs come from the structural FMU: the slope vectors r_z (the sunlit direction
 and its rate. Outputs are T0, T1 and T2 at the n + 1 nodes. Conversion done here (fmu_support.THERMAL_ROUTES):
 heating.incidence_deg [deg] becomes ThermalConfig.incidence [rad].
 """
+try:  # inside the FMU: the recorded Python's stdlib and packages go on sys.path before numpy (fmu_boot.py)
+    import boom_thermal_fmu_boot  # noqa: F401
+except ModuleNotFoundError as err:
+    if err.name != "boom_thermal_fmu_boot":
+        raise
 try:  # inside the FMU, build_fmus.py ships fmus/fmu_support.py under this per-FMU module name
     import boom_thermal_fmu_support as support
 except ModuleNotFoundError as err:

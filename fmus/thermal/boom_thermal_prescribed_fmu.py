@@ -5,6 +5,11 @@ T1 = 0 there); T2 = 0. The inputs still give shadowed_nodes (the sunlight direct
 geometry parameters do not affect the outputs and are not registered; neither is the kernel's time table
 ``prescribed_table``, which no FMI scalar can carry.
 """
+try:  # inside the FMU: the recorded Python's stdlib and packages go on sys.path before numpy (fmu_boot.py)
+    import boom_thermal_prescribed_fmu_boot  # noqa: F401
+except ModuleNotFoundError as err:
+    if err.name != "boom_thermal_prescribed_fmu_boot":
+        raise
 try:  # inside the FMU, build_fmus.py ships fmus/fmu_support.py under this per-FMU module name
     import boom_thermal_prescribed_fmu_support as support
 except ModuleNotFoundError as err:

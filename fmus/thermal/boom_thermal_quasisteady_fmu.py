@@ -4,6 +4,11 @@ At every communication point T0 and T1 jump to the steady solution of Eqs. (37) 
 length at the end of the step. T2 = 0. The initial outputs (before the first step) are the initial
 temperatures. The Wilson-theta settings of BoomThermal are not used and so not registered.
 """
+try:  # inside the FMU: the recorded Python's stdlib and packages go on sys.path before numpy (fmu_boot.py)
+    import boom_thermal_quasisteady_fmu_boot  # noqa: F401
+except ModuleNotFoundError as err:
+    if err.name != "boom_thermal_quasisteady_fmu_boot":
+        raise
 try:  # inside the FMU, build_fmus.py ships fmus/fmu_support.py under this per-FMU module name
     import boom_thermal_quasisteady_fmu_support as support
 except ModuleNotFoundError as err:

@@ -6,8 +6,10 @@
  * experiment (t0 = 0), enters initialization, sets every set:VR=VALUE (Real: parameters, and inputs such
  * as rz[k,i], which then stay held), leaves initialization, calls fmi2DoStep STEPS times from
  * t_i = i * DT, and prints each get:VR (Real) on its own line with 17 significant digits (which
- * round-trips a double exactly).  The pythonfmu FMUs need libpython preloaded and PYTHONHOME/PYTHONPATH
- * set (docs/fmus.md, docs/ecosystem.md).
+ * round-trips a double exactly).  Despite its name it runs any FMU whose variables it sets are Reals.
+ * Nothing needs setting up for the boomsim FMUs: their binary loads libpython and finds the build venv by
+ * itself (docs/fmus.md).  It instantiates with loggingOn = true: pythonfmu 0.7.0 logs nothing otherwise, not
+ * even the reason for a NULL from fmi2Instantiate.
  * Exit status: 0 done, 2 bad arguments or missing symbol, 3 instantiation failed, 4 an FMI call failed. */
 #include <dlfcn.h>
 #include <stdarg.h>
@@ -40,7 +42,7 @@ int main(int argc, char **argv) {
     LOAD(fmi2SetRealTYPE, fmi2SetReal) LOAD(fmi2GetRealTYPE, fmi2GetReal) LOAD(fmi2DoStepTYPE, fmi2DoStep)
     LOAD(fmi2TerminateTYPE, fmi2Terminate) LOAD(fmi2FreeInstanceTYPE, fmi2FreeInstance)
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = fmi2Instantiate("c_host", fmi2CoSimulation, argv[3], argv[2], &cb, fmi2False, fmi2False);
+    fmi2Component c = fmi2Instantiate("c_host", fmi2CoSimulation, argv[3], argv[2], &cb, fmi2False, fmi2True);
     if (!c) { fprintf(stderr, "fmi2Instantiate failed\n"); return 3; }
     int steps = atoi(argv[4]);
     double dt = atof(argv[5]);
