@@ -16,6 +16,7 @@ build venv's standard library and site-packages on ``sys.path`` (``fmus/fmu_boot
    on scenes/heated_cantilever.toml cut to 20 s. Expected: the tip history of ``boomsim run`` with
    ``--set run.coupling=jacobi`` (the orchestrator's Jacobi in one Python process) to 1e-9 of the peak.
    The same FMUs, inputs and step times give the same floating-point operations; measured difference: 0.
+   ``two_fmus_host.c``: both FMUs in one process without Python give what each gives alone.
 3. The recorded Python or numpy made unavailable: ``fmi2Instantiate`` returns NULL (or the binary does not load)
    with a message naming what is missing and how to fix it, and the host exits normally with its own status.
 """
@@ -42,6 +43,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 SINGLE = HERE / "c_host" / "boom_thermal_host.c"
 PROXY = HERE / "c_host" / "proxy_master.c"
+TWO = HERE / "c_host" / "two_fmus_host.c"
 SCENE = REPO / "scenes" / "heated_cantilever.toml"
 TIMEOUT = 300                              # s per child process
 #: What a login shell gives: the system PATH (no venv, no pyenv shims) and HOME. Nothing Python-related.
@@ -70,7 +72,8 @@ def hosts(tmp_path_factory):
         pytest.skip("no C compiler: neither cc nor gcc is on PATH, so tests/c_host/*.c cannot be compiled")
     tmp = tmp_path_factory.mktemp("c_host")
     return {"single": _compile(cc, SINGLE, tmp / "boom_thermal_host"),
-            "proxy": _compile(cc, PROXY, tmp / "proxy_master"), "tmp": tmp, "cache": tmp / "cache"}
+            "proxy": _compile(cc, PROXY, tmp / "proxy_master"), "two": _compile(cc, TWO, tmp / "two_fmus_host"),
+            "tmp": tmp, "cache": tmp / "cache"}
 
 
 def _unpacked(hosts, name, elements):
@@ -168,6 +171,30 @@ def test_the_embedded_interpreter_uses_the_build_venv(hosts):
     assert f"numpy {numpy.__version__} from {os.path.dirname(numpy.__file__)}" in proc.stderr
     assert "opened with RTLD_GLOBAL" in proc.stderr
     assert f"'{Path(sys.base_prefix) / 'lib' / f'python{sys.version_info[0]}.{sys.version_info[1]}'}'" in proc.stderr
+
+
+def test_two_fmus_in_one_clean_c_process(hosts):
+    """two_fmus_host.c: BoomThermal and BoomStructure instantiated in one process without Python (an in-process
+    master), then each stepped 10 x 0.01 s at its defaults. The second FMU shares the interpreter the first one
+    started. Expected: each output equals, bit for bit, the same FMU run alone in boom_thermal_host.c (the FMUs
+    are not coupled here, so nothing may change between the two set-ups)."""
+    units = [_unpacked(hosts, "BoomThermal", THERMAL["elements"]), _unpacked(hosts, "BoomStructure", 10)]
+    outputs = ["T0[3]", "tip_deflection_z"]
+    args = [str(hosts["two"]), "10", "0.01"]
+    alone = []
+    for (_, folder, md), name in zip(units, outputs):
+        vr = {v.name: v.valueReference for v in md.modelVariables}[name]
+        binary = folder / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+        args += [str(binary), (folder / "resources").as_uri(), md.guid, str(vr)]
+        single = _run_single(hosts, folder, md, dict(params={}, steps=10, dt=0.01, outputs=(name,)), CLEAN_ENV)
+        assert single.returncode == 0, single.stderr[-3000:]
+        alone.append(float(single.stdout))
+    proc = subprocess.run(args, env=CLEAN_ENV, capture_output=True, text=True, timeout=TIMEOUT)
+    assert proc.returncode == 0, f"two-FMU host exited {proc.returncode}:\n{proc.stderr[-3000:]}"
+    together = [float(x) for x in proc.stdout.split()]
+    print(f"in one process: {together}; each alone: {alone}")
+    assert together == alone
+    assert together[0] > 290.0 and together[1] != 0.0
 
 
 # ------------------------------------------------------------------------------------------------ proxy mode
