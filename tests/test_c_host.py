@@ -325,3 +325,34 @@ def test_recorded_python_gone_fails_cleanly(hosts, tmp_path):
         assert proc.returncode == 3, proc.stderr[-3000:]
         assert "is gone from this machine" in proc.stderr and gone in proc.stderr
         assert "BOOMSIM_FMU_PYTHON" in proc.stderr
+
+
+def test_boomsim_fmu_python_names_a_working_venv(hosts):
+    """BOOMSIM_FMU_PYTHON = this venv's folder (the run-time override, derived from pyvenv.cfg rather than the
+    record): the clean C host gives fmpy's tip temperatures bit for bit, and the trace shows the override used."""
+    if sys.prefix == sys.base_prefix:
+        pytest.skip("the tests do not run in a venv")
+    _, folder, md = _unpacked(hosts, "BoomThermal", THERMAL["elements"])
+    env = dict(CLEAN_ENV, BOOMSIM_FMU_PYTHON=sys.prefix, BOOMSIM_FMU_TRACE="1")
+    proc = _run_single(hosts, folder, md, THERMAL, env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"from $BOOMSIM_FMU_PYTHON={sys.prefix}" in proc.stderr
+    assert [float(x) for x in proc.stdout.split()] == _fmpy_run(hosts, folder, md, THERMAL)
+
+
+def test_build_refuses_a_python_without_numpy(tmp_path, capsys):
+    """build_fmus.py --python VENV: a venv without numpy is refused before anything is built, naming numpy and
+    the fix; this venv's folder is accepted and described like the default (same site-packages, same libpython)."""
+    import build_fmus
+    venv = _venv_without_numpy(tmp_path)
+    with pytest.raises(ValueError, match=r"numpy and scipy not installed there .*pip install numpy scipy"):
+        build_fmus.target_python(venv)
+    with pytest.raises(SystemExit) as exit_info:
+        build_fmus.main(["--python", str(venv), "--out", str(tmp_path / "never")])
+    assert exit_info.value.code == 2 and "numpy" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+    default = build_fmus.target_python()
+    named = build_fmus.target_python(Path(sys.prefix))
+    for key in ("site", "stdlib", "libdir", "soname", "base_prefix", "version"):
+        assert named[key] == default[key], key
+    assert default["packages"]["numpy"] and default["soname"].startswith("libpython3")
