@@ -31,7 +31,6 @@ What it does, in order:
 
 ``BOOMSIM_FMU_TRACE=1`` prints one line per decision to stderr.
 """
-import json
 import os
 import sys
 
@@ -45,7 +44,7 @@ _MODEL = os.path.basename(__file__).rsplit("_boot.py", 1)[0]
 
 
 def _trace(text):
-    if os.environ.get(TRACE, "") not in ("", "0"):
+    if os.environ.get(TRACE, "") not in ("", "0") and sys.stderr is not None:
         sys.stderr.write(f"[boomsim {_MODEL}] {text}\n")
         sys.stderr.flush()
 
@@ -56,6 +55,7 @@ def _inside(path, folder):
 
 
 def _read_record():
+    import json          # after _make_libpython_global: json's C accelerator is an extension module
     try:
         with open(os.path.join(HERE, RECORD_FILE), encoding="utf-8") as f:
             return json.load(f)
@@ -98,6 +98,9 @@ def _from_path(spec):
     site = [os.path.join(root, "lib", f"python{xy}", "site-packages")]
     if system_site and base != root:
         site.append(os.path.join(base_lib, "site-packages"))
+    if base == root:                                         # a system installation (Debian: dist-packages)
+        site += [d for d in (os.path.join(root, "local", "lib", f"python{xy}", "dist-packages"),
+                             os.path.join(root, "lib", "python3", "dist-packages")) if os.path.isdir(d)]
     return {"source": f"${OVERRIDE}={spec}", "executable": executable, "version": version or "unknown",
             "version_info": info, "prefix": root, "base_prefix": base,
             "stdlib": [os.path.join(base, "lib", f"python{info[0]}{info[1]}.zip"), base_lib,
@@ -196,7 +199,6 @@ def _make_libpython_global():
 
 
 def _embedded(target):
-    _trace(_make_libpython_global())
     if os.environ.get("PYTHONHOME"):
         _trace(f"PYTHONHOME is set: standard library kept ({sys.prefix}); site-packages appended")
         _add_site(target["site"])
@@ -242,18 +244,21 @@ def _check_packages(target, problem, embedded):
     why = f"; {problem}" if problem else (f"; {target['source']} names {target.get('executable') or target.get('prefix')}"
                                           f" (site-packages {', '.join(target.get('site', []))})")
     message = f"boomsim FMU {_MODEL}: {what}{why}. {_fix_hint(target, problem)}"
-    if embedded:     # pythonfmu 0.7.0 logs nothing when the host instantiates with loggingOn = false
+    if embedded and sys.stderr is not None:   # pythonfmu 0.7.0 logs nothing when loggingOn = false
         sys.stderr.write(message + "\n")
         sys.stderr.flush()
     raise ImportError(message)
 
 
 def run():
+    embedded = not getattr(sys, "orig_argv", [None])
+    promoted = _make_libpython_global() if embedded else ""
     target = _target()
     problem = _problem(target)
-    embedded = not getattr(sys, "orig_argv", [None])
     _trace(f"{'embedded' if embedded else 'Python host'}: {_describe_running()}; target {target.get('prefix')} "
            f"from {target['source']}" + (f"; problem: {problem}" if problem else ""))
+    if promoted:
+        _trace(promoted)
     if problem is None:
         if embedded:
             _embedded(target)
