@@ -781,7 +781,8 @@ def test_concurrent_unpacking_publishes_one_complete_folder(tmp_path, toys):
 def test_identical_fmu_binaries_are_mapped_once(tmp_path, toys):
     """Two different toy FMUs ship the same pythonfmu binary under different names: unpacked, both are
     hard links to one file, and after running both (plus a third) in this process the loader has
-    mapped exactly one library from the cache (one (device, inode) in /proc/self/maps)."""
+    mapped that binary from the cache exactly once (one (device, inode) in /proc/self/maps among the
+    mapped files with the toys' bytes)."""
     from orchestrator import fmu_cache
     if not Path("/proc/self/maps").exists():
         pytest.skip("needs /proc/self/maps (Linux)")
@@ -793,9 +794,11 @@ def test_identical_fmu_binaries_are_mapped_once(tmp_path, toys):
     for thermal in (toys["t"], other):
         master.run(toy_scene(tmp_path, toys["s"], thermal))
     mapped = set()
+    toy_binary = libs[0].read_bytes()       # the project FMUs' binary differs (build_fmus links it to libpython)
     for line in Path("/proc/self/maps").read_text().splitlines():
         fields = line.split(maxsplit=5)
-        if len(fields) == 6 and fields[5].startswith(str(root)) and fields[5].endswith(".so"):
+        if len(fields) == 6 and fields[5].startswith(str(root)) and fields[5].endswith(".so") \
+                and Path(fields[5]).read_bytes() == toy_binary:
             mapped.add((fields[3], fields[4]))
     assert len(mapped) == 1, mapped
 
