@@ -77,8 +77,12 @@ from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
-from scipy.linalg.lapack import dgbtrf as _dgbtrf, dgbtrs as _dgbtrs
+
+from fmus.structural import saddle_solvers
+from fmus.structural.saddle_solvers import (DIAG_FLOOR, LINEAR_BACKWARD_ERROR_TOL, NewtonFailure,  # noqa: F401
+                                            SaddleLayout, _amax, _as_sparse, _BandedFactorization,
+                                            _equilibration, _Factorization, _refined_solve, _rmatvec,
+                                            _SolveCheck)
 
 # --- tuning constants -------------------------------------------------------------------------------------------
 NEWTON_TOL = 1e-10              # relative increment ||dq||/(1+||q||), and constraint residual / (1 + ||q||) [m]
@@ -92,7 +96,6 @@ REFRESH_ITERATIONS = 3          # a reused matrix is refreshed when, at its obse
 THETA_DIVERGE = 2.0             # increments growing faster than this while the residual grows: Newton diverges
 REFRESH_AFTER_ITERATIONS = 5    # a step that needed more solves than this refactors at the start of the next
 INITIAL_PHI_TOL = 1e-8          # ||Phi(q0)|| above this (x (1 + ||q0||)) is an inconsistent start, not round-off
-LINEAR_BACKWARD_ERROR_TOL = 1e-11   # normwise backward error of one LU solve; one refinement step, then fail
 ROUNDOFF_FACTOR = 10.0          # residual floor = this x eps x (1 + |q|) x (row diagonal) / (beta h^2): the
                                 # accuracy to which a = beta'(q - q_base) can be formed once q is exact to eps
 EPS = np.finfo(float).eps
@@ -102,7 +105,6 @@ PREDICTORS = ("history", "auto", "secant", "position", "velocity", "extrapolate"
 PREDICTOR = "history"           # Newton start: quadratic through the last three positions ("auto" before that)
 EXTRAPOLATE_MIN_DALPHA = 0.05   # predictor uses da/dt = (acc - a)/((alpha_m - alpha_f) h) only when |alpha_m - alpha_f|
                                 # is at least this (rho_inf <~ 0.9); nearer 1 it would amplify noise in acc
-DIAG_FLOOR = 1e-300             # floor of |diagonal| in the equilibration (a coordinate with no mass/stiffness)
 ROTATION_NEGLIGIBLE = 1e-12     # a reused matrix is not turned (see _rotation) for smaller rotation entries
 H_RELATIVE_MATCH = 1e-9         # a cached factorisation is reused for step sizes equal to this relative precision
 DEFAULT_MIN_STEP_FRACTION = 2.0**-10   # advance(): default h_min = h * this
@@ -140,15 +142,27 @@ class DAEProblem(Protocol):
     def constraint_acceleration_rhs(self, q, v, t): ...     # gamma, so that Phi_q a = gamma
 
 
-class NewtonFailure(RuntimeError):
-    """Newton did not converge in a step; carries ``t`` [s], ``h`` [s], ``reason`` and the ``info`` of the try."""
+_NO_FLOOR = np.zeros(0)         # "no array" for the compiled kernels (an empty float array, not None)
 
-    def __init__(self, message, *, t=None, h=None, reason="", info=None):
-        super().__init__(message)
-        self.t = t
-        self.h = h
-        self.reason = reason
-        self.info = info
+
+def _banded(problem):
+    """True if the problem offers its iteration matrix as values on a SaddleLayout (the banded fast path)."""
+    return getattr(problem, "saddle_layout", None) is not None and hasattr(problem, "saddle_values")
+
+
+def _compiled_problem(problem):
+    """True if the compiled step applies: banded matrix values, ``mass_product`` and ``constraint_residual``."""
+    return _banded(problem) and hasattr(problem, "mass_product") and hasattr(problem, "constraint_residual")
+
+
+def _triples(problem):
+    """The problem's rotating triples as the compiled solve takes them (int64, C order; converted once)."""
+    tri = getattr(problem, "rotating_triples", None)
+    if tri is None:
+        return None
+    if tri.dtype != np.int64 or not tri.flags.c_contiguous:
+        tri = np.ascontiguousarray(tri, dtype=np.int64)
+    return tri
 
 
 class WorkBudgetExceeded(NewtonFailure):
@@ -222,273 +236,6 @@ class AdvanceStats:
     failures: list = field(default_factory=list)   # (t, h, reason) of each rejected attempt
 
 
-def _amax(x):
-    """max |x| (0 for an empty array); cheaper than np.max(np.abs(x), initial=0) on small arrays."""
-    return float(np.abs(x).max()) if x.size else 0.0
-
-
-def _rmatvec(A, y, n):
-    """A^T y for a sparse (m, n) matrix A; a bincount on CSR data avoids building the transpose."""
-    if A.shape[0] == 0:
-        return np.zeros(n)
-    if A.format == "csr":
-        rows = np.repeat(y, np.diff(A.indptr))
-        return np.bincount(A.indices, weights=A.data * rows, minlength=n)
-    return A.T @ y
-
-
-def _as_sparse(A, shape):
-    """Return A as a scipy sparse matrix of the given shape (dense input accepted)."""
-    if A is None:
-        return sp.csr_matrix(shape)
-    if sp.issparse(A):
-        if A.shape != shape:
-            raise ValueError(f"matrix has shape {A.shape}, expected {shape}")
-        return A
-    A = np.asarray(A, dtype=float)
-    if A.shape != shape:
-        raise ValueError(f"matrix has shape {A.shape}, expected {shape}")
-    return sp.csr_matrix(A)
-
-
-class SaddleLayout:
-    """Fixed entry positions of a problem's iteration matrix [[S, Phi_q^T], [Phi_q, 0]] (banded fast path).
-
-    A problem that offers ``saddle_values`` returns the matrix as values at these positions.  ``order``
-    lists the unknowns (coordinates 0..n-1, multipliers n..n+m-1) in an order that makes the matrix banded
-    (for a chain-like structure: each constraint block next to the coordinates it couples); None: reverse
-    Cuthill-McKee on the pattern.  The LU is then LAPACK's banded one (dgbtrf, partial pivoting), whose
-    cost is linear in n + m for a fixed bandwidth: 0.07 ms at n + m = 158 (free hub, 10 elements; half-
-    bandwidths 26) against 0.4 ms for SuperLU.
-
-    Parameters
-    ----------
-    rows, cols : array of int (nnz,)
-        Unique (row, column) of every stored entry, in the numbering of the unknowns [q, lam].
-    n, m : int
-        Numbers of coordinates and constraints.
-    order : array of int (n + m,), optional
-        New position -> unknown.
-    """
-
-    def __init__(self, rows, cols, n, m, order=None):
-        rows = np.asarray(rows, dtype=np.int64)
-        cols = np.asarray(cols, dtype=np.int64)
-        N = n + m
-        if order is None:
-            from scipy.sparse.csgraph import reverse_cuthill_mckee
-            P = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(N, N))
-            order = reverse_cuthill_mckee((P + P.T).tocsr(), symmetric_mode=True)
-        order = np.asarray(order, dtype=np.int64)
-        if sorted(order.tolist()) != list(range(N)):
-            raise ValueError("order must be a permutation of the n + m unknowns")
-        inv = np.empty(N, dtype=np.int64)
-        inv[order] = np.arange(N)
-        pr, pc = inv[rows], inv[cols]                 # positions in the banded order
-        self.n, self.m = int(n), int(m)
-        self.rows, self.cols = rows, cols
-        self.order = order
-        self.kl = int(max(0, (pr - pc).max(initial=0)))
-        self.ku = int(max(0, (pc - pr).max(initial=0)))
-        kl, ku = self.kl, self.ku
-        self.ld_lu = 2 * kl + ku + 1                  # LAPACK band storage with room for the pivoting fill
-        # Fortran-order flat positions: band[kl + ku + i - j, j] = A[i, j]
-        self.pos_lu = (kl + ku + pr - pc) + pc * self.ld_lu
-        self.prow = pr
-        # CSR of the banded-order matrix for the backward-error check (a sparse matvec: BLAS dgbmv is
-        # multi-threaded from N ~ 500 on, and on a loaded 2-core machine its thread start costs ~7 ms)
-        self.csr_index = np.argsort(pr * N + pc, kind="stable")
-        self.csr_indices = pc[self.csr_index].astype(np.int32)
-        self.csr_indptr = np.searchsorted(pr[self.csr_index], np.arange(N + 1)).astype(np.int32)
-        g = (rows >= n) & (cols < n)                  # the Phi_q block, for the equilibration
-        self.g_index = np.flatnonzero(g)
-        self.g_index = self.g_index[np.argsort(rows[self.g_index], kind="stable")]    # grouped by row
-        self.g_rows = rows[self.g_index] - n
-        self.g_cols = cols[self.g_index]
-        # row groups for one maximum.reduceat instead of the (10x slower) unbuffered maximum.at
-        starts = np.flatnonzero(np.r_[True, self.g_rows[1:] != self.g_rows[:-1]]) if self.g_rows.size else \
-            np.zeros(0, dtype=np.int64)
-        self.g_groups = (starts, self.g_rows[starts])
-
-
-class _BandedFactorization:
-    """Equilibrated banded LU (LAPACK dgbtrf) of [[S, G^T], [G, 0]] given as values on a SaddleLayout.
-
-    Same equilibration, backward-error check and refinement as _Factorization; the unknowns are permuted
-    into the layout's banded order inside (norms are permutation invariant, so the check is unchanged).
-    """
-
-    def __init__(self, layout, values, diag_S, equilibrate=True):
-        n, m = layout.n, layout.m
-        N = n + m
-        data = np.asarray(values, dtype=float)
-        self.diag_S = diag_S
-        if equilibrate:
-            d = _equilibration(diag_S, m, layout.g_rows, layout.g_cols, data[layout.g_index], layout.g_groups)
-            data = data * d[layout.rows] * d[layout.cols]
-        else:
-            d = np.ones(N)
-        self.d = d
-        self.n, self.m = n, m
-        self.layout = layout
-        kl, ku = layout.kl, layout.ku
-        ab = np.zeros(layout.ld_lu * N)
-        ab[layout.pos_lu] = data
-        self.A = sp.csr_matrix((data[layout.csr_index], layout.csr_indices, layout.csr_indptr), shape=(N, N))
-        self.normA = float(np.bincount(layout.prow, weights=np.abs(data), minlength=N).max()) if N else 0.0
-        self.dp = d[layout.order]                     # scaling in the banded order
-        self.lu, self.piv, info = _dgbtrf(ab.reshape((layout.ld_lu, N), order="F"), kl, ku, overwrite_ab=1)
-        self._check = _SolveCheck()
-        if info > 0:
-            raise NewtonFailure(f"iteration matrix is singular: zero pivot U[{info - 1}, {info - 1}]",
-                                reason="singular matrix")
-
-    def solve(self, b, counters=None):
-        """Solve A x = b; the normwise backward error checked as ``_SolveCheck`` says, refined once if too large."""
-        t_a = time.perf_counter()
-        lay = self.layout
-        N = lay.n + lay.m
-        kl, ku = lay.kl, lay.ku
-        be = b[lay.order] * self.dp
-        y = self._check(lambda r: _dgbtrs(self.lu, kl, ku, r, self.piv)[0], self.A, self.normA, be)
-        x = np.empty(N)
-        x[lay.order] = self.dp * y
-        if counters is not None:
-            counters["time_solve"] += time.perf_counter() - t_a
-        return x
-
-
-def _equilibration(diag_S, m, g_rows, g_cols, g_vals, groups=None):
-    """Symmetric scaling d (n + m,) of [[S, G^T], [G, 0]]: 1/sqrt|S_ii| on the coordinates (floored), then
-    1 / (row max of |G| d) on the constraints; G given by its entries (g_rows, g_cols, g_vals).
-
-    ``groups`` (starts, rows), optional: the entries are sorted by row, and each row's run starts at ``starts``
-    (SaddleLayout.g_groups); the row maxima are then one reduceat."""
-    n = len(diag_S)
-    adiag = np.abs(diag_S)
-    floor = max(DIAG_FLOOR, np.finfo(float).eps * (adiag.max() if n else 1.0) * 1e-3)
-    d = np.empty(n + m)
-    d[:n] = 1.0 / np.sqrt(np.maximum(adiag, floor))
-    gmax = np.zeros(m)
-    if m and groups is not None:
-        if groups[0].size:
-            gmax[groups[1]] = np.maximum.reduceat(np.abs(g_vals) * d[:n][g_cols], groups[0])
-    elif m:
-        np.maximum.at(gmax, g_rows, np.abs(g_vals) * d[:n][g_cols])
-    d[n:] = 1.0 / np.where(gmax > 0.0, gmax, 1.0)
-    return d
-
-
-def _refined_solve(lu_solve, A, normA, b):
-    """y = A^-1 b from the factor's ``lu_solve``; check the normwise backward error, refine once if too large.
-
-    Returns (y, refined).  Raises NewtonFailure when the error is still above LINEAR_BACKWARD_ERROR_TOL after
-    one refinement."""
-    y = lu_solve(b)
-    for attempt in range(2):
-        res = b - A @ y
-        scale = normA * _amax(y) + _amax(b)
-        err = _amax(res) / scale if scale > 0.0 else 0.0
-        if err <= LINEAR_BACKWARD_ERROR_TOL:
-            break
-        if attempt == 1 or not np.isfinite(err):
-            raise NewtonFailure(f"linear solve inaccurate: backward error {err:.3g} after refinement",
-                                reason="ill-conditioned iteration matrix")
-        y = y + lu_solve(res)
-    return y, attempt > 0
-
-
-class _SolveCheck:
-    """When a factorisation's solves are checked: the first always; later ones only if it needed refinement.
-
-    LU with partial pivoting gives the computed y of A y = b with |b - A y| <= c eps |L| |U| |y|, a bound
-    that depends on the factors (their growth), not on b; so the normwise backward error of the first solve
-    measures the factorisation, and one that passed without refinement is not re-checked on every later
-    right-hand side (which cost a sparse product and three norms per Newton iteration).  A factorisation that
-    needed refinement keeps being checked and refined."""
-
-    def __init__(self):
-        self.pending = True         # no solve yet
-        self.always = False         # the first solve needed refinement
-
-    def __call__(self, lu_solve, A, normA, b):
-        if not (self.pending or self.always):
-            return lu_solve(b)
-        y, refined = _refined_solve(lu_solve, A, normA, b)
-        if self.pending:
-            self.pending = False
-            self.always = refined
-        return y
-
-
-class _Factorization:
-    """Equilibrated sparse LU of a saddle-point matrix [[S, G^T], [G, 0]] with its scaling D (A_eq = D A D)."""
-
-    def __init__(self, S, G, equilibrate=True, saddle=None):
-        if saddle is not None:
-            self._from_saddle(*saddle, equilibrate)
-            return
-        self._check = _SolveCheck()
-        n = S.shape[0]
-        m = G.shape[0]
-        Sc = S.tocoo()
-        Gc = G.tocoo()
-        rows = np.concatenate([Sc.row, Gc.row + n, Gc.col])
-        cols = np.concatenate([Sc.col, Gc.col, Gc.row + n])
-        data = np.concatenate([Sc.data, Gc.data, Gc.data]).astype(float)
-        diag = np.zeros(n)
-        on = Sc.row == Sc.col
-        np.add.at(diag, Sc.row[on], Sc.data[on])
-        self.diag_S = diag                           # diagonal of S (unequilibrated), for the residual test
-        if equilibrate:
-            d = _equilibration(diag, m, Gc.row, Gc.col, Gc.data)
-            data = data * d[rows] * d[cols]
-        else:
-            d = np.ones(n + m)
-        self.d = d
-        self.n, self.m = n, m
-        A = sp.csc_matrix((data, (rows, cols)), shape=(n + m, n + m))
-        self.A = A
-        self.normA = float(abs(A).sum(axis=1).max()) if n + m else 0.0
-        try:
-            self.lu = spla.splu(A)
-        except RuntimeError as exc:                  # "Factor is exactly singular"
-            raise NewtonFailure(f"iteration matrix is singular: {exc}", reason="singular matrix") from exc
-
-    def _from_saddle(self, A, n, m, diag_S, equilibrate):
-        """The same factorisation from a saddle-point matrix the problem assembled itself (fixed pattern)."""
-        self._check = _SolveCheck()
-        A = A.tocsc()
-        N = n + m
-        cols = np.repeat(np.arange(N), np.diff(A.indptr))
-        rows = A.indices
-        data = A.data.astype(float)
-        self.diag_S = diag_S
-        if equilibrate:
-            g = (rows >= n) & (cols < n)
-            d = _equilibration(diag_S, m, rows[g] - n, cols[g], data[g])
-            data = data * d[rows] * d[cols]
-        else:
-            d = np.ones(N)
-        self.d = d
-        self.n, self.m = n, m
-        A = sp.csc_matrix((data, A.indices, A.indptr), shape=(N, N))
-        self.A = A
-        self.normA = float(np.bincount(rows, weights=np.abs(data), minlength=N).max()) if N else 0.0
-        try:
-            self.lu = spla.splu(A)
-        except RuntimeError as exc:                  # "Factor is exactly singular"
-            raise NewtonFailure(f"iteration matrix is singular: {exc}", reason="singular matrix") from exc
-
-    def solve(self, b, counters=None):
-        """Solve A x = b; the normwise backward error checked as ``_SolveCheck`` says, refined once if too large."""
-        t_a = time.perf_counter()
-        be = self.d * b
-        y = self._check(self.lu.solve, self.A, self.normA, be)
-        if counters is not None:
-            counters["time_solve"] += time.perf_counter() - t_a
-        return self.d * y
-
 
 class GeneralizedAlpha:
     """Generalized-alpha method of Arnold & Bruls (2007) for index-3 DAEs, scaled iteration matrix, modified Newton.
@@ -529,7 +276,7 @@ class GeneralizedAlpha:
 
     def __init__(self, rho_inf=0.8, *, tol=NEWTON_TOL, force_tol=FORCE_TOL, max_iterations=MAX_NEWTON_ITERATIONS,
                  modified_newton=True, scaled=True, equilibrate=True,
-                 refresh_iterations=REFRESH_ITERATIONS, predictor=PREDICTOR):
+                 refresh_iterations=REFRESH_ITERATIONS, predictor=PREDICTOR, compiled=True):
         if not (np.isfinite(rho_inf) and 0.0 <= rho_inf <= 1.0):
             raise ValueError(f"rho_inf must be in [0, 1], got {rho_inf!r}")
         if not (np.isfinite(tol) and tol > 0.0):
@@ -556,6 +303,8 @@ class GeneralizedAlpha:
         self.equilibrate = bool(equilibrate)
         self.refresh_iterations = int(refresh_iterations)
         self._cache = None          # (problem, n, m), _Factorization, h: reused by modified Newton
+        # compiled kernels (saddle_lu_nb) for the banded fast path, or None: the numpy reference path
+        self.kernels = saddle_solvers.kernels() if compiled else None
         self._counters = dict(time_residual=0.0, time_jacobian=0.0, time_factorization=0.0, time_solve=0.0,
                               factorizations=0)
 
@@ -709,7 +458,8 @@ class GeneralizedAlpha:
             t_a = time.perf_counter()
             values, diag_S = problem.saddle_values(q, v, lam, t, cM, self.gamma / (beta * h) * s, s)
             self._counters["time_jacobian"] += time.perf_counter() - t_a
-            fac = _BandedFactorization(problem.saddle_layout, values, diag_S, self.equilibrate)
+            fac = _BandedFactorization(problem.saddle_layout, values, diag_S, self.equilibrate, self.kernels,
+                                       floor=(ROUNDOFF_FACTOR * EPS / (beta * h * h), beta * h * h / s))
         elif hasattr(problem, "saddle_matrix"):
             # the problem assembles [[S, Phi_q^T], [Phi_q, 0]] on its own fixed pattern (no sparse arithmetic)
             t_a = time.perf_counter()
@@ -728,8 +478,9 @@ class GeneralizedAlpha:
         if hasattr(problem, "rotation") and getattr(problem, "rotating_triples", None) is not None:
             fac.frame = problem.rotation(q, t)
         # row diagonals of the *scaled* matrix set the round-off floor of the residual test
-        diag_scaled = np.abs(fac.diag_S * (beta * h * h / s))
-        fac.floor_unit = ROUNDOFF_FACTOR * EPS / (beta * h * h) * diag_scaled + DIAG_FLOOR
+        if getattr(fac, "floor_unit", None) is None:
+            diag_scaled = np.abs(fac.diag_S * (beta * h * h / s))
+            fac.floor_unit = ROUNDOFF_FACTOR * EPS / (beta * h * h) * diag_scaled + DIAG_FLOOR
         self._counters["time_factorization"] += time.perf_counter() - t_b
         self._counters["factorizations"] += 1
         self._cache = (c, fac, h)
@@ -759,8 +510,7 @@ class GeneralizedAlpha:
         On the first step (no history) the secant step is h v_0.
         """
         am, af, beta = self.alpha_m, self.alpha_f, self.beta
-        if (self.predictor == "history" and state.dq_prev is not None and state.h_last > 0.0
-                and state.h_prev > 0.0):
+        if self._has_history(state):
             # the quadratic through q_{n-2}, q_{n-1}, q_n (Newton's divided differences) evaluated at t_n + h
             s1 = state.dq_last * (1.0 / state.h_last)
             s2 = state.dq_prev * (1.0 / state.h_prev)
@@ -785,6 +535,11 @@ class GeneralizedAlpha:
         if self.predictor == "velocity":
             return -(0.5 - beta) / beta * state.acc
         return self._extrapolated(state)
+
+    def _has_history(self, state):
+        """True if the "history" predictor has its three positions (two accepted steps)."""
+        return (self.predictor == "history" and state.dq_prev is not None and state.h_last > 0.0
+                and state.h_prev > 0.0)
 
     def _extrapolated(self, state):
         """acc_{n+1} for the linearly extrapolated true acceleration (constant if alpha_m ~ alpha_f)."""
@@ -843,6 +598,13 @@ class GeneralizedAlpha:
         return self._step_to(problem, state, state.t + float(h))
 
     def _step_to(self, problem, state, t1, scale=None):
+        """One step state.t -> t1; the compiled path when the kernels are loaded and the problem is banded."""
+        if self.kernels is not None and _compiled_problem(problem):
+            return self._step_compiled(problem, state, t1, scale)
+        return self._step_numpy(problem, state, t1, scale)
+
+    def _step_numpy(self, problem, state, t1, scale=None):
+        """One step, numpy reference path (any problem)."""
         h = t1 - state.t
         if not (np.isfinite(h) and h > 0.0):
             raise ValueError(f"step size h must be > 0 s, got {h!r}")
@@ -980,6 +742,136 @@ class GeneralizedAlpha:
                           dq_prev=state.dq_last, h_prev=state.h_last), info
 
     # ------------------------------------------------------------------------------------------------------------
+
+    def _step_compiled(self, problem, state, t1, scale=None):
+        """One step on the compiled path: the same Newton iteration as ``_step_numpy`` (same tests, same
+        decisions), its vector arithmetic in saddle_lu_nb kernels on one work array per step, the LU and its
+        solves compiled.  The problem gets views of that work array, which change between calls."""
+        kn = self.kernels
+        h = t1 - state.t
+        if not (h > 0.0 and h < np.inf):
+            raise ValueError(f"step size h must be > 0 s, got {h!r}")
+        n, m = problem.n_coords, problem.n_constraints
+        am, af, beta, gamma = self.alpha_m, self.alpha_f, self.beta, self.gamma
+        bh2 = beta * h * h
+        s = bh2 if self.scaled else 1.0
+        info = StepInfo()
+        cnt = self._counters
+        if state.jerk is not None:
+            state = dataclasses.replace(state, acc=state.a + (self.alpha_m - self.alpha_f) * h * state.jerk,
+                                        jerk=None)
+        a_coef = (1.0 - am) / (1.0 - af)
+        inv_bh2, hg, inv_s = 1.0 / bh2, h * gamma, 1.0 / s
+        W = np.empty((kn.W_ROWS, n))
+        history = self._has_history(state)
+        coefs = np.array([h, state.h_last, state.h_prev, beta, gamma, am, af, bh2, inv_bh2, hg, a_coef])
+        qmax = kn.start(W, state.q, state.v, state.acc, state.a, state.dq_last if history else state.q,
+                        state.dq_prev if history else state.q, coefs, history)
+        q, v, a = W[kn.W_Q], W[kn.W_V], W[kn.W_A]
+        if not history:
+            q[:] = W[kn.W_QB] + bh2 * self._predict(state, h)
+            qmax = _amax(q)
+            kn.iterate(W, inv_bh2, hg, a_coef)
+        lam = state.lam.copy()
+        qscale = 1.0 + qmax               # the tolerances' length scale, from the predictor
+
+        fac = None
+        built_at = -1
+        if self.modified_newton and self._cache is not None:
+            ckey, cfac, ch = self._cache
+            if (ckey[0] is problem and ckey[1] == n and ckey[2] == m and abs(ch - h) <= H_RELATIVE_MATCH * h
+                    and getattr(cfac, "kernels", None) is not None):
+                fac = cfac
+        rot = None if fac is None else self._rotation(problem, fac, q, t1)
+        tri = _triples(problem)
+        key = (problem, n, m)
+        dq_prev = None
+        theta = np.nan
+        res_ratio = np.nan
+        inc = np.inf
+        R = np.empty(n + m)
+        dx = np.empty(n + m)
+        F_last = None
+        r_norm = 0.0
+        tol_q = self.tol * qscale
+        noise = max(NOISE_FACTOR * EPS, NOISE_TOL_FRACTION * self.tol) * qscale
+        perf = time.perf_counter
+        force_tol = self.force_tol
+        k = 0
+        for k in range(self.max_iterations + 1):
+            t_a = perf()
+            f = problem.forces(q, v, t1, False)[0]
+            Phi, cf = problem.constraint_residual(q, t1, lam)
+            Ma = problem.mass_product(a, t1)
+            cnt["time_residual"] += perf() - t_a
+            phi_norm, F, res, r_norm = kn.residual(Ma, f, cf, Phi, _NO_FLOOR if fac is None else fac.floor_unit,
+                                                   R, s, force_tol, qscale)
+            if fac is not None:
+                if not (F < np.inf and phi_norm < np.inf):      # also catches nan
+                    info.reason = "non-finite residual"
+                    break
+                res_ratio = res / info.residual_norm if 0.0 < info.residual_norm < np.inf else np.nan
+                info.residual_norm = res
+                F_last = F
+                info.constraint_norm = phi_norm
+                if k > 0 and inc <= self.tol and res <= 1.0 and phi_norm <= tol_q:
+                    info.converged = True
+                    info.iterations = k
+                    break
+            if k == self.max_iterations:
+                info.reason = (f"no convergence in {k} iterations (increment {inc:.2e}, residual "
+                               f"{info.residual_norm:.2e} x tolerance, |Phi| {phi_norm:.2e}, contraction {theta:.2f})")
+                break
+            try:
+                if fac is None or not self.modified_newton:
+                    fac = self._build(problem, q, v, lam, t1, h, None, key)
+                    built_at = k
+                    rot = None
+                    info.factorizations += 1
+                dnorm = fac.solve_turned(R, cnt, tri, rot, scale, dx)[1]
+                if dq_prev is not None:
+                    theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
+                    small = dnorm <= tol_q
+                    if (built_at != k and self._remaining(np.nan if small else theta, dnorm, tol_q, res_ratio,
+                                                          info.residual_norm, k) > self.refresh_iterations):
+                        fac = self._build(problem, q, v, lam, t1, h, None, key)
+                        built_at = k
+                        rot = None
+                        info.factorizations += 1
+                        dnorm = fac.solve_turned(R, cnt, tri, None, scale, dx)[1]
+                        theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
+                        small = dnorm <= tol_q
+                    if theta > THETA_DIVERGE and not small and not res_ratio < 1.0:
+                        info.reason = f"Newton diverges (contraction {theta:.2f})"
+                        break
+            except NewtonFailure as exc:
+                info.reason = exc.reason or str(exc)
+                break
+            if theta != theta or dnorm <= noise:
+                eta = 1.0
+            elif theta < 1.0:
+                eta = theta / (1.0 - theta)
+            else:
+                eta = np.inf
+            inc = eta * dnorm / qscale
+            info.increment_norm = inc
+            info.contraction = theta
+            dq_prev = dnorm
+            kn.update(W, lam, dx, inv_s, inv_bh2, hg, a_coef)
+        if F_last is not None:
+            info.force_residual = r_norm / F_last if F_last > 0.0 else 0.0
+        if not info.converged:
+            self._cache = None
+            info.iterations = k
+            raise NewtonFailure(f"generalized-alpha step t={state.t:.9g} s -> {t1:.9g} s (h={h:.3g} s) failed: "
+                                f"{info.reason}", t=state.t, h=h, reason=info.reason, info=info)
+        if info.iterations > REFRESH_AFTER_ITERATIONS:
+            self._cache = None
+        X = kn.finish(W, state.q)
+        return AlphaState(float(t1), X[0], X[1], X[2], X[3], lam, X[4], h,
+                          dq_prev=state.dq_last, h_prev=state.h_last), info
+
+    # ------------------------------------------------------------------------------------------------------------
     def local_error(self, old: AlphaState, new: AlphaState, scale=None):
         """Estimated local truncation error of the step old -> new in q, weighted by ``scale`` [length].
 
@@ -996,6 +888,9 @@ class GeneralizedAlpha:
         must see.
         """
         h = new.t - old.t
+        if self.kernels is not None:
+            return self.kernels.local_error(new.acc, old.acc, self.error_coefficient * h * h,
+                                            _NO_FLOOR if scale is None else np.ascontiguousarray(scale, float))
         e = np.abs(self.error_coefficient * h * h * (new.acc - old.acc))
         if scale is not None:
             e = e * scale

@@ -1,0 +1,98 @@
+"""Integrator-side cost per sub-step of the 10-element section-4 run, numpy reference against compiled kernels.
+
+    .venv/bin/python benchmarks/bench_integrator_section4.py [--seconds 10] [--rounds 3]
+
+The section-4 deployment (free hub, 3 rpm, no heat, 10 elements, adaptive 1e-6 m, h <= 0.01 s,
+communication step 0.04 s) is advanced ``--seconds`` with the integrator's numpy path (the reference and
+fallback) and with its compiled kernels (fmus/structural/saddle_lu_nb.py), alternating, ``--rounds`` times.
+Every problem callback (forces, saddle_values, mass_product, constraint_residual, rotation, ...) is timed
+by a wrapper; the integrator side is the rest of ``advance`` (LU, solves, Newton bookkeeping, predictor,
+controller).  Times are the process's CPU time (time.thread_time: a shared machine's waiting does not count).  Prints
+figures, asserts nothing; compare ratios within one run.
+"""
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np                                                      # noqa: E402
+
+from fmus.structural.assembly import BoomStructure, StructuralConfig    # noqa: E402
+
+SPIN_3RPM = 3.0 * 2.0 * np.pi / 60.0
+CALLBACKS = ("forces", "saddle_values", "saddle_matrix", "mass_product", "constraint_residual", "constraints",
+             "mass", "rotation", "constraint_velocity_rhs", "constraint_acceleration_rhs")
+
+
+def timed_problem(problem, box, names=CALLBACKS):
+    """Wrap the problem's callbacks (instance attributes shadow the methods) so that box[0] sums their time."""
+    for name in names:
+        fn = getattr(problem, name, None)
+        if fn is None:
+            continue
+
+        def wrapped(*args, _fn=fn, **kw):
+            t0 = time.thread_time()
+            try:
+                return _fn(*args, **kw)
+            finally:
+                box[0] += time.thread_time() - t0
+        setattr(problem, name, wrapped)
+
+
+def run(compiled, seconds):
+    cfg = StructuralConfig(hub="free", spin_rate=SPIN_3RPM, thermal_loads=False, time_step=0.01)
+    b = BoomStructure(cfg)
+    if not compiled:
+        b.integrator.kernels = None
+    elif b.integrator.kernels is None:
+        raise SystemExit("the compiled kernels are not available (numba missing or BOOMSIM_NUMBA=0)")
+    st = b.initial_state()
+    inp = b._neutral_inputs()
+    box = [0.0]
+    timed_problem(b.problem, box)
+    timed_problem(b, box, ("error_scale",))      # the lever arms advance asks BoomStructure for
+    steps = iters = facs = 0
+    total = 0.0
+    tip = 0.0
+    t = 0.0
+    h_comm = 0.04
+    for k in range(1, int(round(seconds / h_comm)) + 1):
+        c0 = b.integrator._counters["factorizations"]
+        t0 = time.thread_time()
+        st = b.advance(st, k * h_comm, inp)
+        total += time.thread_time() - t0
+        steps += st.steps
+        iters += st.newton_iterations
+        facs += b.integrator._counters["factorizations"] - c0
+        tip = max(tip, abs(b.outputs(st)["tip_deflection_z"]))
+    return dict(steps=steps, iters=iters, facs=facs, total=total, problem=box[0], tip=tip)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args()
+    run(True, 0.2)                        # load and warm the kernels outside the timing
+    rows = {False: [], True: []}
+    for r in range(args.rounds):
+        for compiled in (False, True):
+            res = run(compiled, args.seconds)
+            rows[compiled].append(res)
+            side = res["total"] - res["problem"]
+            print(f"round {r + 1} {'compiled' if compiled else 'numpy   '}: {res['steps']} sub-steps, "
+                  f"{res['iters']} Newton iterations, {res['facs']} LU; per sub-step: total "
+                  f"{1e6 * res['total'] / res['steps']:.0f} us, problem {1e6 * res['problem'] / res['steps']:.0f} us,"
+                  f" integrator {1e6 * side / res['steps']:.0f} us; peak |tip z| {res['tip']:.12e} m", flush=True)
+    med = {c: np.median([(x["total"] - x["problem"]) / x["steps"] for x in rows[c]]) for c in rows}
+    tot = {c: np.median([x["total"] / x["steps"] for x in rows[c]]) for c in rows}
+    print(f"median integrator side per sub-step: numpy {1e6 * med[False]:.0f} us, compiled {1e6 * med[True]:.0f} us"
+          f" (x{med[False] / med[True]:.1f}); total per sub-step numpy {1e6 * tot[False]:.0f} us, compiled "
+          f"{1e6 * tot[True]:.0f} us")
+
+
+if __name__ == "__main__":
+    main()

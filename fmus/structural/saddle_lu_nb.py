@@ -1,0 +1,498 @@
+"""Compiled (numba) kernels of the generalized-alpha step: the equilibrated banded LU of the saddle-point
+iteration matrix and the per-iteration vector arithmetic of the Newton loop.
+
+Loaded only through ``jit_cache.load("saddle_lu_nb")`` (a content-hashed copy in the user cache, so that
+numba's on-disk cache survives an FMU's unpacking); the numpy/scipy code in ``saddle_solvers.py`` and
+``generalized_alpha.py`` is the reference and the fallback.  Self-contained: numpy, numba and math only.
+
+The LU is LAPACK's unblocked banded one, dgbtf2 / dgbtrs (partial pivoting, row interchanges applied as the
+elimination goes; scipy's dgbtrf takes that unblocked route for half-bandwidths below its block size 32,
+the boom's are 23-26), written on the same band storage: ``lu`` is (N, 2 kl + ku + 1) in C order, i.e.
+LAPACK's Fortran (ldab, N) array, A[i, j] at lu[j, kl + ku + i - j].  Around it, in the same call, what
+``_BandedFactorization`` does in numpy: the symmetric equilibration (Jacobi on S, row maxima on Phi_q), the
+scatter of the values into the band, and the normwise backward-error check with one refinement step
+(``_SolveCheck``).
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+DIAG_FLOOR = 1e-300                     # as generalized_alpha.DIAG_FLOOR
+EPS = 2.220446049250313e-16             # np.finfo(float).eps
+
+
+@njit(cache=True)
+def _amax(x):
+    """max |x_i| (0 for an empty array); a nan anywhere gives nan, as numpy's max does."""
+    m = 0.0
+    for i in range(x.size):
+        a = abs(x[i])
+        if a > m or a != a:
+            m = a
+    return m
+
+
+# ---- packed layout: one int64 array (fewer arguments: numba's dispatch costs ~0.15 us per argument) ----------
+H_N, H_M, H_KL, H_KU, H_NNZ, H_NG = 0, 1, 2, 3, 4, 5       # header of the packed layout
+HEADER = 8
+
+
+@njit(cache=True)
+def _parts(lay):
+    """Views of the packed layout: rows, cols, pos_lu, prow, csr_index, csr_indices, csr_indptr, order, g_index,
+    g_rows, g_cols (see pack_layout)."""
+    N = lay[H_N] + lay[H_M]
+    nnz = lay[H_NNZ]
+    ng = lay[H_NG]
+    o = HEADER
+    rows = lay[o:o + nnz]
+    o += nnz
+    cols = lay[o:o + nnz]
+    o += nnz
+    pos_lu = lay[o:o + nnz]
+    o += nnz
+    prow = lay[o:o + nnz]
+    o += nnz
+    csr_index = lay[o:o + nnz]
+    o += nnz
+    indices = lay[o:o + nnz]
+    o += nnz
+    indptr = lay[o:o + N + 1]
+    o += N + 1
+    order = lay[o:o + N]
+    o += N
+    g_index = lay[o:o + ng]
+    o += ng
+    g_rows = lay[o:o + ng]
+    o += ng
+    g_cols = lay[o:o + ng]
+    return rows, cols, pos_lu, prow, csr_index, indices, indptr, order, g_index, g_rows, g_cols
+
+
+def pack_layout(n, m, kl, ku, rows, cols, pos_lu, prow, csr_index, indices, indptr, order, g_index, g_rows, g_cols):
+    """The layout's index arrays as one int64 array (plain numpy; called once per layout)."""
+    header = np.zeros(HEADER, dtype=np.int64)
+    header[[H_N, H_M, H_KL, H_KU, H_NNZ, H_NG]] = n, m, kl, ku, len(rows), len(g_index)
+    return np.concatenate([header] + [np.asarray(a, dtype=np.int64).ravel() for a in
+                                      (rows, cols, pos_lu, prow, csr_index, indices, indptr, order, g_index,
+                                       g_rows, g_cols)])
+
+
+@njit(cache=True)
+def factor(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol):
+    """Equilibrate, scatter into the band and LU-factor [[S, G^T], [G, 0]] given as ``values`` on ``lay``.
+
+    Returns (lu, piv, d, fl, floor_unit, info): the factors in band storage, the pivot rows (0-based,
+    LAPACK's ipiv - 1), the scaling d (n + m,) in the unknowns' numbering, fl = [normA, tol, dp (N) = d in the
+    banded order, the equilibrated values in the banded order's CSR order (nnz)] for ``solve``'s check, the
+    residual floor per unit length ``floor_coef |diag_S diag_factor| + DIAG_FLOOR`` and LAPACK's info (> 0:
+    U[info-1, info-1] is exactly zero).
+    """
+    n = lay[H_N]
+    m = lay[H_M]
+    kl = lay[H_KL]
+    ku = lay[H_KU]
+    N = n + m
+    nnz = values.size
+    rows, cols, pos_lu, prow, csr_index, indices, indptr, order, g_index, g_rows, g_cols = _parts(lay)
+    d = np.ones(N)
+    if equilibrate:
+        big = 0.0
+        for i in range(n):
+            a = abs(diag_S[i])
+            if a > big:
+                big = a
+        floor = EPS * (big if n > 0 else 1.0) * 1e-3
+        if floor < DIAG_FLOOR:
+            floor = DIAG_FLOOR
+        for i in range(n):
+            a = abs(diag_S[i])
+            d[i] = 1.0 / math.sqrt(a if a > floor else floor)
+        gmax = np.zeros(m)
+        for k in range(g_index.size):
+            v = abs(values[g_index[k]]) * d[g_cols[k]]
+            r = g_rows[k]
+            if v > gmax[r]:
+                gmax[r] = v
+        for r in range(m):
+            d[n + r] = 1.0 / (gmax[r] if gmax[r] > 0.0 else 1.0)
+    data = np.empty(nnz)
+    for k in range(nnz):
+        data[k] = values[k] * d[rows[k]] * d[cols[k]]
+    ld = 2 * kl + ku + 1
+    lu = np.zeros((N, ld))
+    flat = lu.reshape(N * ld)
+    rowsum = np.zeros(N)
+    for k in range(nnz):
+        flat[pos_lu[k]] = data[k]
+        rowsum[prow[k]] += abs(data[k])
+    normA = 0.0
+    for i in range(N):
+        if rowsum[i] > normA:
+            normA = rowsum[i]
+    fl = np.empty(2 + N + nnz)
+    fl[0] = normA
+    fl[1] = tol
+    for i in range(N):
+        fl[2 + i] = d[order[i]]
+    for k in range(nnz):
+        fl[2 + N + k] = data[csr_index[k]]
+    floor_unit = np.empty(n)
+    for i in range(n):
+        floor_unit[i] = floor_coef * abs(diag_S[i] * diag_factor) + DIAG_FLOOR
+    piv = np.empty(N, dtype=np.int64)
+    info = _gbtf2(lu, piv, N, kl, ku)
+    return lu, piv, d, fl, floor_unit, info
+
+
+@njit(cache=True)
+def _gbtf2(ab, piv, N, kl, ku):
+    """LAPACK dgbtf2 (0-based) on ab (N, 2 kl + ku + 1): A[i, j] at ab[j, kl + ku + i - j]; returns info.
+
+    The inner loops run over slices of one band column (contiguous, no index wraparound): 3x faster than
+    indexing the 2-D array, with the same operations in the same order."""
+    kv = ku + kl
+    info = 0
+    ju = 0
+    for j in range(N):
+        colj = ab[j]
+        if j + kv < N:                              # the fill-in rows of column j + kv start at zero
+            for i in range(kl):
+                ab[j + kv, i] = 0.0
+        km = min(kl, N - 1 - j)
+        jp = 0                                      # idamax: the first largest |entry| in the column
+        best = abs(colj[kv])
+        for i in range(1, km + 1):
+            a = abs(colj[kv + i])
+            if a > best:
+                best = a
+                jp = i
+        piv[j] = jp + j
+        if colj[kv + jp] != 0.0:
+            ju = max(ju, min(j + ku + jp, N - 1))
+            if jp != 0:                             # interchange rows j and j + jp over columns j..ju
+                for c in range(j, ju + 1):
+                    r0 = kv + j - c
+                    t = ab[c, r0 + jp]
+                    ab[c, r0 + jp] = ab[c, r0]
+                    ab[c, r0] = t
+            if km > 0:
+                rp = 1.0 / colj[kv]
+                mult = colj[kv + 1:kv + 1 + km]
+                for i in range(km):
+                    mult[i] *= rp
+                for c in range(j + 1, ju + 1):      # rank-1 update (dger with alpha = -1)
+                    r0 = kv + j - c
+                    ajc = ab[c, r0]
+                    if ajc != 0.0:
+                        t = -ajc
+                        colc = ab[c, r0 + 1:r0 + 1 + km]
+                        for i in range(km):
+                            colc[i] += mult[i] * t
+        elif info == 0:
+            info = j + 1
+    return info
+
+
+@njit(cache=True)
+def _gbtrs(ab, piv, kl, ku, x):
+    """LAPACK dgbtrs (no transpose, one right-hand side) in place on x."""
+    N = x.size
+    kv = kl + ku
+    if kl > 0:
+        for j in range(N - 1):
+            lm = min(kl, N - 1 - j)
+            p = piv[j]
+            if p != j:
+                t = x[p]
+                x[p] = x[j]
+                x[j] = t
+            xj = x[j]
+            if xj != 0.0:
+                t = -xj
+                col = ab[j, kv + 1:kv + 1 + lm]
+                xs = x[j + 1:j + 1 + lm]
+                for i in range(lm):
+                    xs[i] += col[i] * t
+    for j in range(N - 1, -1, -1):                  # dtbsv: upper triangular, kl + ku super-diagonals
+        if x[j] != 0.0:
+            x[j] = x[j] / ab[j, kv]
+            t = x[j]
+            i0 = max(0, j - kv)
+            cnt = j - i0
+            col = ab[j, kv - cnt:kv]
+            xs = x[i0:j]
+            for i in range(cnt):                    # each x_i gets one update per column: order-free
+                xs[i] -= t * col[i]
+
+
+@njit(cache=True)
+def _residual(a_csr, indices, indptr, y, b, out):
+    """out = b - A y (CSR, each row summed in stored order as scipy does); returns max |out|."""
+    N = b.size
+    for i in range(N):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += a_csr[k] * y[indices[k]]
+        out[i] = b[i] - s
+    return _amax(out)
+
+
+CHECK, TURN, WEIGHTED = 1, 2, 4                         # flags of solve
+
+
+@njit(cache=True)
+def solve(lu, piv, lay, fl, b, x, tri, rot, scale, flags):
+    """x = A^-1 b (into x) for the factorisation of ``factor``; with flags & TURN the matrix turned by ``rot``,
+    x = Q A^-1 Q^T b over the 3-vectors ``tri``; with flags & CHECK the normwise backward error is checked and
+    refined once when above fl[1].  Returns (status, err, dnorm): status 0 ok, 1 refined, 2 still above the
+    tolerance (or not finite) after the refinement; dnorm = max_i<n |x_i| (x scale_i with flags & WEIGHTED)."""
+    n = lay[H_N]
+    kl = lay[H_KL]
+    ku = lay[H_KU]
+    N = b.size
+    rows, cols, pos_lu, prow, csr_index, indices, indptr, order, g_index, g_rows, g_cols = _parts(lay)
+    normA = fl[0]
+    tol = fl[1]
+    dp = fl[2:2 + N]
+    a_csr = fl[2 + N:]
+    turn = (flags & TURN) != 0
+    src = b
+    if turn:                                        # Q^T b: each 3-vector b_k -> rot^T b_k
+        src = b.copy()
+        for k in range(tri.shape[0]):
+            i0, i1, i2 = tri[k, 0], tri[k, 1], tri[k, 2]
+            b0, b1, b2 = src[i0], src[i1], src[i2]
+            src[i0] = b0 * rot[0, 0] + b1 * rot[1, 0] + b2 * rot[2, 0]
+            src[i1] = b0 * rot[0, 1] + b1 * rot[1, 1] + b2 * rot[2, 1]
+            src[i2] = b0 * rot[0, 2] + b1 * rot[1, 2] + b2 * rot[2, 2]
+    be = np.empty(N)
+    for i in range(N):
+        be[i] = src[order[i]] * dp[i]
+    y = be.copy()
+    _gbtrs(lu, piv, kl, ku, y)
+    status = 0
+    err = 0.0
+    if (flags & CHECK) != 0:
+        res = np.empty(N)
+        for attempt in range(2):
+            rmax = _residual(a_csr, indices, indptr, y, be, res)
+            sc = normA * _amax(y) + _amax(be)
+            err = rmax / sc if sc > 0.0 else 0.0
+            if err <= tol:
+                break
+            if attempt == 1 or not math.isfinite(err):
+                status = 2
+                break
+            _gbtrs(lu, piv, kl, ku, res)
+            for i in range(N):
+                y[i] += res[i]
+            status = 1
+    for i in range(N):
+        x[order[i]] = dp[i] * y[i]
+    if turn:                                        # Q x
+        for k in range(tri.shape[0]):
+            i0, i1, i2 = tri[k, 0], tri[k, 1], tri[k, 2]
+            x0, x1, x2 = x[i0], x[i1], x[i2]
+            x[i0] = x0 * rot[0, 0] + x1 * rot[0, 1] + x2 * rot[0, 2]
+            x[i1] = x0 * rot[1, 0] + x1 * rot[1, 1] + x2 * rot[1, 2]
+            x[i2] = x0 * rot[2, 0] + x1 * rot[2, 1] + x2 * rot[2, 2]
+    dnorm = 0.0
+    weighted = (flags & WEIGHTED) != 0
+    for i in range(n):
+        a = abs(x[i] * scale[i]) if weighted else abs(x[i])
+        if a > dnorm or a != a:
+            dnorm = a
+    return status, err, dnorm
+
+
+# ---- the Newton loop's vector arithmetic on one work array W (rows below) -----------------------------------
+W_Q, W_QB, W_VB, W_AB, W_ACC, W_V, W_A = 0, 1, 2, 3, 4, 5, 6
+W_ROWS = 7
+C_H, C_HLAST, C_HPREV, C_BETA, C_GAMMA, C_AM, C_AF, C_BH2, C_INV_BH2, C_HG, C_ACOEF = range(11)   # coefs of start
+
+
+@njit(cache=True)
+def _iterate(W, inv_bh2, hg, a_coef):
+    """acc = (q - q_base) / (beta h^2), v = v_base + gamma h acc, a = a_base + a_coef acc (Eqs. 2.6-2.8)."""
+    q = W[W_Q]
+    qb = W[W_QB]
+    vb = W[W_VB]
+    ab = W[W_AB]
+    acc = W[W_ACC]
+    v = W[W_V]
+    a = W[W_A]
+    for i in range(q.size):
+        c = (q[i] - qb[i]) * inv_bh2
+        acc[i] = c
+        v[i] = vb[i] + hg * c
+        a[i] = ab[i] + a_coef * c
+
+
+@njit(cache=True)
+def iterate(W, inv_bh2, hg, a_coef):
+    """W's acc, v and a rows from its q row (``_iterate``)."""
+    _iterate(W, inv_bh2, hg, a_coef)
+
+
+@njit(cache=True)
+def start(W, q, v, acc, a, dq_last, dq_prev, c, history):
+    """A step's affine bases q_base, v_base, a_base into W and Newton's start q_0 into W's q row; returns
+    max |q_0| (with ``history``; else 0 and W's q row is q_base: the caller adds its own prediction).
+
+    ``history``: q_0 from the quadratic through q_{n-2}, q_{n-1}, q_n at t_n + h (generalized_alpha._predict),
+    then W's acc, v and a rows too.  The coefficients c are indexed by C_*."""
+    n = q.size
+    h = c[C_H]
+    beta = c[C_BETA]
+    cc = h * h * (0.5 - beta)
+    g1 = h * (1.0 - c[C_GAMMA])
+    am = c[C_AM]
+    af = c[C_AF]
+    one_af = 1.0 - af
+    hhb = h * h * beta
+    bh2 = c[C_BH2]
+    i_last = i_prev = w = 0.0
+    if history:
+        h_last = c[C_HLAST]
+        h_prev = c[C_HPREV]
+        i_last = 1.0 / h_last
+        i_prev = 1.0 / h_prev
+        w = h * (h + h_last) / (h_last + h_prev)
+    Q = W[W_Q]
+    QB = W[W_QB]
+    VB = W[W_VB]
+    AB = W[W_AB]
+    qmax = 0.0
+    for i in range(n):
+        qb = q[i] + h * v[i] + cc * acc[i]
+        QB[i] = qb
+        VB[i] = v[i] + g1 * acc[i]
+        AB[i] = (am * acc[i] - af * a[i]) / one_af
+        if history:
+            s1 = dq_last[i] * i_last
+            s2 = dq_prev[i] * i_prev
+            dq = h * s1 + w * (s1 - s2)
+            acc1 = (dq - h * v[i] - cc * acc[i]) / hhb
+            q0 = qb + bh2 * acc1
+            Q[i] = q0
+            if abs(q0) > qmax or q0 != q0:
+                qmax = abs(q0)
+        else:
+            Q[i] = qb
+    if history:
+        _iterate(W, c[C_INV_BH2], c[C_HG], c[C_ACOEF])
+    return qmax
+
+
+@njit(cache=True)
+def residual(Ma, f, cf, Phi, floor_unit, R, s, force_tol, qscale):
+    """Newton residual r = M a + f + Phi_q^T lam into R = [s r, Phi]; returns (||Phi||, F, res, ||r||) with
+    F = ||M a|| + ||f|| + ||Phi_q^T lam|| and res = max_i |r_i| / (force_tol F + qscale floor_i) (0 if
+    floor_unit is empty), all infinity norms."""
+    n = Ma.size
+    F = _amax(Ma) + _amax(f) + _amax(cf)
+    den0 = force_tol * F
+    res = 0.0
+    rmax = 0.0
+    test = floor_unit.size > 0
+    for i in range(n):
+        r = Ma[i] + f[i] + cf[i]
+        R[i] = s * r
+        a = abs(r)
+        if a > rmax or a != a:
+            rmax = a
+        if test:
+            e = abs(r / (den0 + qscale * floor_unit[i]))
+            if e > res or e != e:
+                res = e
+    phi = 0.0
+    for k in range(Phi.size):
+        R[n + k] = Phi[k]
+        a = abs(Phi[k])
+        if a > phi or a != a:
+            phi = a
+    return phi, F, res, rmax
+
+
+@njit(cache=True)
+def update(W, lam, dx, inv_s, inv_bh2, hg, a_coef):
+    """Newton's update in place, q -= dx[:n], lam -= dx[n:] / s, then W's acc, v and a rows at the new q."""
+    q = W[W_Q]
+    n = q.size
+    for i in range(n):
+        q[i] -= dx[i]
+    for k in range(lam.size):
+        lam[k] -= dx[n + k] * inv_s
+    _iterate(W, inv_bh2, hg, a_coef)
+
+
+@njit(cache=True)
+def finish(W, q_old):
+    """The accepted step's arrays as rows of one new array: q, v, a, acc, q - q_old."""
+    n = q_old.size
+    X = np.empty((5, n))
+    for i in range(n):
+        q = W[W_Q, i]
+        X[0, i] = q
+        X[1, i] = W[W_V, i]
+        X[2, i] = W[W_A, i]
+        X[3, i] = W[W_ACC, i]
+        X[4, i] = q - q_old[i]
+    return X
+
+
+@njit(cache=True)
+def local_error(acc_new, acc_old, coef, scale):
+    """max_i |coef (acc_new - acc_old)_i| scale_i (scale empty: unweighted)."""
+    e = 0.0
+    weighted = scale.size > 0
+    for i in range(acc_new.size):
+        x = abs(coef * (acc_new[i] - acc_old[i]))
+        if weighted:
+            x = x * scale[i]
+        if x > e or x != x:
+            e = x
+    return e
+
+
+def warm_up():
+    """Call every kernel once on a 3 + 1 saddle system with the argument types production passes."""
+    i64 = np.int64
+    # [[2, 0, 0, 1], [0, 3, 0, 0], [0, 0, 4, 0], [1, 0, 0, 0]] in the order (3, 0, 1, 2)
+    rows = np.array([0, 1, 2, 0, 3], dtype=i64)
+    cols = np.array([0, 1, 2, 3, 0], dtype=i64)
+    values = np.array([2.0, 3.0, 4.0, 1.0, 1.0])
+    order = np.array([3, 0, 1, 2], dtype=i64)
+    inv = np.empty(4, dtype=i64)
+    inv[order] = np.arange(4)
+    pr, pc = inv[rows], inv[cols]
+    kl = int(max(0, (pr - pc).max()))
+    ku = int(max(0, (pc - pr).max()))
+    ld = 2 * kl + ku + 1
+    pos_lu = (kl + ku + pr - pc) + pc * ld
+    csr_index = np.argsort(pr * 4 + pc, kind="stable")
+    indptr = np.searchsorted(pr[csr_index], np.arange(5))
+    lay = pack_layout(3, 1, kl, ku, rows, cols, pos_lu, pr, csr_index, pc[csr_index], indptr, order, [4], [0], [0])
+    diag_S = np.array([2.0, 3.0, 4.0])
+    lu, piv, d, fl, floor_unit, info = factor(values, diag_S, lay, True, 1e-15, 1.0, 1e-11)
+    tri = np.array([[0, 1, 2]], dtype=i64)
+    rot = np.eye(3)
+    b = np.array([1.0, 2.0, 3.0, 4.0])
+    x = np.empty(4)
+    for flags in (0, CHECK, CHECK | TURN | WEIGHTED):
+        solve(lu, piv, lay, fl, b, x, tri, rot, np.ones(3), flags)
+    W = np.ones((W_ROWS, 3))
+    c = np.array([0.1, 0.1, 0.1, 0.3, 0.6, 0.2, 0.4, 0.003, 333.0, 0.06, 1.3])
+    q = np.ones(3)
+    for hist in (False, True):
+        start(W, q, q, q, q, q, q, c, hist)
+    iterate(W, 1.0, 1.0, 1.0)
+    R = np.empty(4)
+    residual(q, q, q, np.ones(1), floor_unit, R, 1.0, 1e-8, 1.0)
+    residual(q, q, q, np.ones(1), np.zeros(0), R, 1.0, 1e-8, 1.0)
+    update(W, np.ones(1), b, 1.0, 1.0, 1.0, 1.0)
+    finish(W, q)
+    local_error(q, q, 0.1, np.ones(3))
+    local_error(q, q, 0.1, np.zeros(0))
