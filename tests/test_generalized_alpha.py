@@ -437,13 +437,21 @@ def test_state_pickles_and_restart_reproduces_the_run():
     assert np.array_equal(a.q, b.q) and np.array_equal(a.lam, b.lam)
 
 
+class AccelerationExtrapolating(GeneralizedAlpha):
+    """Newton started from the linearly extrapolated true acceleration a_{n+1} = a_n + h da/dt (the former
+    predictor="extrapolate" option, kept here as the counter-example of the position-only predictor)."""
+
+    def _predict(self, state, h):
+        return self._extrapolated(state)
+
+
 def test_predictor_survives_stiff_initial_imbalance():
     """StiffAndSoft from x = 1, y = 1e-3 at rest: the stiff coordinate starts out of equilibrium with
     a = -1e15 m/s^2 (as an ANCF gradient does after an inconsistent pre-solve).  The default predictor holds
     such a coordinate, so advance(1 s, h = 10 ms) needs no rejection, y stays bounded (|y| <= 1e-3) and the soft
     coordinate equals the 1-DOF oscillator integrated alone with the same steps (the equations are uncoupled,
-    so the discrete solutions agree to the Newton tolerance: 1e-9).  The acceleration-extrapolating predictor
-    moves y by ~h^2 a and Newton fails down to h_min (NewtonFailure)."""
+    so the discrete solutions agree to the Newton tolerance: 1e-9).  An acceleration-extrapolating start
+    (AccelerationExtrapolating) moves y by ~h^2 a and Newton fails down to h_min (NewtonFailure)."""
     p = StiffAndSoft()
     ga = GeneralizedAlpha(0.8)
     st, stats = ga.advance(p, ga.initialize(p, 0.0, [1.0, 1e-3], [0.0, 0.0]), 1.0, 1e-2)
@@ -452,7 +460,7 @@ def test_predictor_survives_stiff_initial_imbalance():
     assert stats.rejected == 0 and stats.steps == 100
     assert abs(st.q[1]) <= 1e-3
     assert abs(st.q[0] - ref.q[0]) < 1e-9
-    bad = GeneralizedAlpha(0.8, predictor="extrapolate")
+    bad = AccelerationExtrapolating(0.8)
     with pytest.raises(NewtonFailure):
         bad.advance(p, bad.initialize(p, 0.0, [1.0, 1e-3], [0.0, 0.0]), 1.0, 1e-2)
 

@@ -25,48 +25,40 @@ the dynamic rows are multiplied by beta h^2 and the multiplier unknown is lam_ti
     [ (1-alpha_m)/(1-alpha_f) M + gamma h C_t + beta h^2 (K_t + H)   Phi_q^T ] [dq       ]     [ beta h^2 r ]
     [ Phi_q                                                           0      ] [dlam_tilde] = - [ Phi        ]
 
-stays O(1) as h -> 0 (unscaled, its condition number grows like h^-4).  On top of that the matrix is
-equilibrated symmetrically (Jacobi on the dynamic block, row-max on the constraint block), because the
-boom mixes a 500 kg hub with 1e-11 kg m^2 gradient inertias.  LU with partial pivoting: banded (LAPACK
-dgbtrf, cost linear in n) when the problem gives its matrix as values on a ``SaddleLayout`` with a banding
-order, else sparse (SuperLU); each factorisation's backward error is checked (``_SolveCheck``).
+stays O(1) as h -> 0 (unscaled, its condition number grows like h^-4).  The LU solvers (equilibration,
+banded or sparse LU, backward-error check) are in ``saddle_solvers.py``; on the banded fast path with numba
+the LU and the Newton loop's vector arithmetic are compiled (``saddle_lu_nb.py``, ``_step_compiled``), the
+numpy code (``_step_numpy``) being the reference and the fallback.
 
-Newton starts from the quadratic through the last three positions (``GeneralizedAlpha._predict``); it uses no
-accelerations: on the assembled boom, extrapolating the 1e9 m/s^2 accelerations of the cross-section
-gradients made Newton fail.  Modified Newton keeps the LU across iterations and steps and
-refreshes it when the observed contraction predicts more than REFRESH_ITERATIONS further iterations.  A
-problem with a body frame (``rotation``, ``rotating_triples``) has a reused LU turned with it (``_rotation``):
-the iteration matrix of a turned configuration is the turned matrix, and without this a spinning craft
-needs a new matrix every step.
+Newton starts from the quadratic through the last three positions (``_predict``): extrapolating the
+boom's 1e9 m/s^2 gradient accelerations made Newton fail.  Modified Newton keeps the LU across iterations
+and steps and refreshes it when the observed contraction predicts more than ``REFRESH_ITERATIONS`` further
+iterations; a problem with a body frame (``rotation``, ``rotating_triples``) has a reused LU turned with it
+(``_rotation``), or a spinning craft would need a new matrix every step.  Measured figures behind these
+choices: fmus/structural/README.md.
 
-Convergence (all three must hold, tolerances relative so that the stiff axial/bending ratio EA/EI ~ 2e4 of
-the boom does not put an absolute test at the round-off floor):
+Convergence (``_NewtonMonitor``; all three must hold, relative so that the boom's EA/EI ~ 2e4 does not put
+an absolute test at the round-off floor):
   * increment: eta ||w dq||_inf / (1 + ||q||_inf) <= tol, eta = theta/(1 - theta) from the observed contraction
     theta (Hairer & Wanner's estimate, essential for modified Newton), eta = 1 on the first increment; w the
-    lever arms of ``advance(error_scale=...)`` (1 without them).  Unweighted, the boom's cross-section
-    gradients (dimensionless; lever arm the 9.5 mm tube radius) decided it after the deployment: their r_y
-    components converge slowly with a reused matrix (contraction ~0.6) while moving the tube wall by 1e-11 m,
-    and refreshed the LU in 70 % of the steps;
+    lever arms of ``advance(error_scale=...)`` (1 without them), so that a cross-section gradient counts by
+    what it moves the tube wall;
   * residual, relative to the force level: |r_i| <= force_tol F + floor_i for every row, with
     F = ||M a||_inf + ||f||_inf + ||Phi_q^T lam||_inf and the round-off floor
     floor_i = ROUNDOFF_FACTOR eps (1 + ||q||_inf) d_i / (beta h^2), d_i the row's diagonal of the scaled
-    iteration matrix.  The floor is what a = beta'(q - q_base) can resolve once q is exact to eps: it
-    dominates at small h and is the well-known eps/h^2 limit of lam in index-3 formulations;
+    iteration matrix: what a = beta'(q - q_base) can resolve once q is exact to eps (the eps/h^2 limit of
+    lam in index-3 formulations);
   * constraints: ||Phi||_inf <= tol (1 + ||q||_inf)  (tol times a length scale).
 
 Starting values.  ``initialize`` computes consistent a_0 and lam_0 and projects v_0 onto Phi_q v = -Phi_t.
 With acc_0 = a_0 (the default) q and v are second order, but lam and a carry an O(h) transient
-~ n (-rho_inf)^n that dies out after some tens of steps for rho_inf = 0.8 (and never for rho_inf = 1).
-THEORY_NOTES (c) suggests removing it by acc_0 = a_0 + (alpha_m - alpha_f) h d3q/dt3 (Arnold & Bruls'
-perturbed start, quoted from memory).  Checked here on the pendulum: that alone does NOT remove the
-transient.  The cause is the velocity: for a constrained (or prescribed) coordinate g(t), inserting the
-smooth ansatz acc_n = g''(t_n + c1 h), v_n = g'(t_n) + c2 h^2 d3g/dt3 into the update formulas gives
-c1 = alpha_m - alpha_f and c2 = 1/6 - beta - (alpha_m - alpha_f)/2, so the discrete velocities differ from
-the exact ones by O(h^2) in the constrained directions; starting from the exact v_0 excites the homogeneous
-solution with an O(h) amplitude in acc, a and lam.  With ``h_start`` both perturbations are applied (the
-velocity one as the minimum-M-norm dv with Phi_q dv = c2 h^2 Phi_q d3q/dt3) and lam is second order from the
-first step (tests/test_generalized_alpha.py).  A later change of step size (rejection in ``advance``)
-restarts a smaller O(h) transient of the same kind.
+~ n (-rho_inf)^n.  acc_0 = a_0 + (alpha_m - alpha_f) h d3q/dt3 (Arnold & Bruls' perturbed start) alone does
+not remove it: inserting the smooth ansatz acc_n = g''(t_n + c1 h), v_n = g'(t_n) + c2 h^2 d3g/dt3 into the
+update formulas gives c1 = alpha_m - alpha_f and c2 = 1/6 - beta - (alpha_m - alpha_f)/2, so the discrete
+velocities differ from the exact ones by O(h^2) in the constrained directions.  With ``h_start`` both
+perturbations are applied (the velocity one as the minimum-M-norm dv with Phi_q dv = c2 h^2 Phi_q d3q/dt3)
+and lam is second order from the first step (tests/test_generalized_alpha.py).  A later change of step
+size restarts a smaller O(h) transient of the same kind.
 """
 from __future__ import annotations
 
@@ -84,52 +76,21 @@ from fmus.structural.saddle_solvers import (DIAG_FLOOR, LINEAR_BACKWARD_ERROR_TO
                                             _equilibration, _Factorization, _refined_solve, _rmatvec,
                                             _SolveCheck)
 
-# --- tuning constants -------------------------------------------------------------------------------------------
-NEWTON_TOL = 1e-10              # relative increment ||dq||/(1+||q||), and constraint residual / (1 + ||q||) [m]
-FORCE_TOL = 1e-8                # residual relative to the force level (lam to ~1e-8 of the largest force)
-MAX_NEWTON_ITERATIONS = 15      # more than this means the step is too large: reject and halve
-REFRESH_ITERATIONS = 3          # a reused matrix is refreshed when, at its observed contraction, more than this
-                                # many further iterations would be needed (one refresh costs ~2.5 iterations).
-                                # With the "history" predictor, 2 / 3 / 4 / 5 gave 27104 / 31181 / 32706 / 33366
-                                # iterations and 6204 / 4882 / 4428 / 4118 refreshes on the 100 s headline run:
-                                # the same cost to within 3 %, so 3 stays
-THETA_DIVERGE = 2.0             # increments growing faster than this while the residual grows: Newton diverges
-REFRESH_AFTER_ITERATIONS = 5    # a step that needed more solves than this refactors at the start of the next
-INITIAL_PHI_TOL = 1e-8          # ||Phi(q0)|| above this (x (1 + ||q0||)) is an inconsistent start, not round-off
-ROUNDOFF_FACTOR = 10.0          # residual floor = this x eps x (1 + |q|) x (row diagonal) / (beta h^2): the
-                                # accuracy to which a = beta'(q - q_base) can be formed once q is exact to eps
 EPS = np.finfo(float).eps
-NOISE_FACTOR = 100.0            # increments below this x eps x (1 + |q|), or below NOISE_TOL_FRACTION x tol x
-NOISE_TOL_FRACTION = 1e-2       # (1 + |q|), are noise: accepted without a contraction estimate
-PREDICTORS = ("history", "auto", "secant", "position", "velocity", "extrapolate")
-PREDICTOR = "history"           # Newton start: quadratic through the last three positions ("auto" before that)
-EXTRAPOLATE_MIN_DALPHA = 0.05   # predictor uses da/dt = (acc - a)/((alpha_m - alpha_f) h) only when |alpha_m - alpha_f|
-                                # is at least this (rho_inf <~ 0.9); nearer 1 it would amplify noise in acc
-ROTATION_NEGLIGIBLE = 1e-12     # a reused matrix is not turned (see _rotation) for smaller rotation entries
-H_RELATIVE_MATCH = 1e-9         # a cached factorisation is reused for step sizes equal to this relative precision
-DEFAULT_MIN_STEP_FRACTION = 2.0**-10   # advance(): default h_min = h * this
-STEP_SLACK = 1e-9               # advance(): a remainder within this relative margin of h is taken in one step
-STEP_SAFETY = 0.8               # adaptive advance(): aim at this fraction of the step the error estimate allows
-STEP_GROW_MAX = 2.0             # adaptive: largest growth of the step after an accepted step
-STEP_GROW_MIN = 1.25            # adaptive: a smaller growth is not taken (keeps the step and its LU)
-STEP_KEEP = 0.9                 # adaptive: an accepted step is kept unless its error allows less than this x h
-                                # (small shrinks would cost a new LU each; a step that grew too long is
-                                # rejected by the next error check)
-STEP_SHRINK_MIN = 0.2           # adaptive: after a rejected step the step shrinks by a factor in
-STEP_SHRINK_MAX = 0.7           #   [STEP_SHRINK_MIN, STEP_SHRINK_MAX]
+_NO_ARRAY = np.zeros(0)         # "no array" for the compiled kernels (an empty float array, not None)
 
 
 class DAEProblem(Protocol):
     """Duck-typed problem protocol (see module docstring for the equations).
 
-    Optional fast path: a problem may also offer ``saddle_matrix(q, v, lam, t, cM, cC, cK) -> (A, diag_S)``,
-    the iteration matrix [[S, Phi_q^T], [Phi_q, 0]] with S = cM M + cC C_t + cK (K_t + H), assembled on its
-    own fixed sparsity pattern, and the diagonal of S; the integrator then skips its sparse arithmetic.
-    Better, ``saddle_layout`` (a SaddleLayout) with ``saddle_values(...) -> (values, diag_S)``: the same
-    matrix as values on that layout, factored by the banded LU.  ``constraint_residual(q, t, lam) -> (Phi,
-    Phi_q^T lam)`` and ``mass_product(a, t) -> M(t) a`` give the Newton residual without sparse matrices.
-    ``rotation(q, t) -> (3, 3)`` (orthonormal body frame, or None) with ``rotating_triples`` ((k, 3) indices
-    of the unknowns [q, lam] that are components of one global 3-vector) lets a reused LU turn with the body.
+    Optional fast path: ``saddle_layout`` (a SaddleLayout) with ``saddle_values(q, v, lam, t, cM, cC, cK) ->
+    (values, diag_S)``, the iteration matrix [[S, Phi_q^T], [Phi_q, 0]], S = cM M + cC C_t + cK (K_t + H), as
+    values on that layout, factored by the banded LU.  ``constraint_residual(q, t, lam) -> (Phi, Phi_q^T lam)``
+    and ``mass_product(a, t) -> M(t) a`` give the Newton residual without sparse matrices; with all three the
+    compiled step applies, which hands the problem views of one work array per step (they change between
+    calls: a problem keeps no reference to its arguments).  ``rotation(q, t) -> (3, 3)`` (orthonormal body
+    frame, or None) with ``rotating_triples`` ((k, 3) indices of the unknowns [q, lam] that are components of
+    one global 3-vector) lets a reused LU turn with the body.
     """
 
     n_coords: int
@@ -140,9 +101,6 @@ class DAEProblem(Protocol):
     def constraints(self, q, t, lam=None): ...              # (Phi (m,), Phi_q (m, n), H = d(Phi_q^T lam)/dq or None)
     def constraint_velocity_rhs(self, q, t): ...            # -Phi_t, so that Phi_q v = rhs
     def constraint_acceleration_rhs(self, q, v, t): ...     # gamma, so that Phi_q a = gamma
-
-
-_NO_FLOOR = np.zeros(0)         # "no array" for the compiled kernels (an empty float array, not None)
 
 
 def _banded(problem):
@@ -156,7 +114,7 @@ def _compiled_problem(problem):
 
 
 def _triples(problem):
-    """The problem's rotating triples as the compiled solve takes them (int64, C order; converted once)."""
+    """The problem's rotating triples as the compiled solve takes them (int64, C order)."""
     tri = getattr(problem, "rotating_triples", None)
     if tri is None:
         return None
@@ -236,6 +194,163 @@ class AdvanceStats:
     failures: list = field(default_factory=list)   # (t, h, reason) of each rejected attempt
 
 
+class StepController:
+    """Step sizes of ``GeneralizedAlpha.advance`` over one call [state.t, t_end] (SciPy _ivp style).
+
+    Fixed (``tolerance`` None): steps of h, a remainder between h and 2h split into two equal steps, halving
+    on a Newton failure and doubling back.  Adaptive (``tolerance`` > 0, a length [m]): the local error is
+    ~ h^3, so after a step with error err (x tolerance) the step that would just meet the tolerance is
+    h SAFETY err^(-1/3); a step above the tolerance is retried with it (shrunk by a factor in [SHRINK_MIN,
+    SHRINK_MAX]), an accepted one grows by at most GROW_MAX and only by a worthwhile factor (>= GROW_MIN: a
+    constant step keeps the modified-Newton LU), and each call covers its interval with equal steps so that
+    a stable step size stays the same across communication steps (``AlphaState.h_next`` carries it).
+    """
+
+    SLACK = 1e-9                  # a remainder within this relative margin of h is taken in one step
+    SAFETY = 0.8                  # aim at this fraction of the step the error estimate allows
+    GROW_MAX = 2.0                # largest growth of the step after an accepted step
+    GROW_MIN = 1.25               # a smaller growth is not taken (keeps the step and its LU)
+    KEEP = 0.9                    # an accepted step is kept unless its error allows less than this x h
+    SHRINK_MIN = 0.2              # after a rejected step the step shrinks by a factor in
+    SHRINK_MAX = 0.7              #   [SHRINK_MIN, SHRINK_MAX]
+    ERROR_EXPONENT = -1.0 / 3.0   # local error ~ h^3
+
+    def __init__(self, h, h_min, tolerance, h_next=0.0):
+        self.h = h
+        self.h_min = h_min
+        self.tolerance = tolerance
+        self.adaptive = tolerance is not None
+        self.h_cur = min(h, h_next) if self.adaptive and h_next > 0.0 else h
+
+    def next_time(self, t, t_end):
+        """End of the next step attempt from t, or None when t_end is reached up to round-off."""
+        remaining = t_end - t
+        if remaining <= self.SLACK * self.h:
+            return None
+        h_cur = self.h_cur
+        if self.adaptive:
+            # equal steps over the rest of the interval, none longer than h_cur
+            t_next = t + remaining / np.ceil(remaining / h_cur * (1.0 - self.SLACK))
+            if t_end - t_next <= self.SLACK * self.h:
+                t_next = t_end
+        elif remaining <= h_cur * (1.0 + self.SLACK):
+            t_next = t_end
+        elif remaining < 2.0 * h_cur:
+            t_next = t + 0.5 * remaining
+        else:
+            t_next = t + h_cur
+        return t_next
+
+    def newton_failed(self, h_try):
+        """Halve after a Newton failure; False if that would go below h_min."""
+        if 0.5 * h_try < self.h_min * (1.0 - self.SLACK):
+            return False
+        self.h_cur = 0.5 * h_try
+        return True
+
+    def error_factor(self, err):
+        """h_allowed / h for a local error err (x tolerance), with the safety margin."""
+        return self.SAFETY * err ** self.ERROR_EXPONENT if err > 0.0 else self.GROW_MAX
+
+    def rejected_step(self, err, h_try):
+        """Next step after a step of h_try rejected for its error; None if it would be below h_min."""
+        h_new = h_try * max(self.SHRINK_MIN, min(self.error_factor(err), self.SHRINK_MAX))
+        if h_new < self.h_min * (1.0 - self.SLACK):
+            return None
+        self.h_cur = h_new
+        return h_new
+
+    def accepted(self, err, h_try):
+        """Next step size after an accepted step of h_try (err: its local error x tolerance; fixed: unused)."""
+        if not self.adaptive:
+            self.h_cur = min(self.h, 2.0 * self.h_cur)
+            return
+        h_allow = h_try * self.error_factor(err)
+        if h_allow < self.KEEP * self.h_cur:
+            self.h_cur = h_allow          # accepted, but near the limit (or a cut step was): shrink
+        else:
+            # grow by at most GROW_MAX over the step actually tested (a step cut short to land on t_end
+            # proves nothing about longer ones), and only by a worthwhile factor; else keep step and LU
+            candidate = min(self.h, h_allow, self.GROW_MAX * h_try)
+            if candidate >= self.GROW_MIN * self.h_cur:
+                self.h_cur = candidate
+
+
+class _NewtonMonitor:
+    """One step's Newton bookkeeping: the convergence tests of the module docstring, the contraction estimate
+    and the refresh/divergence decisions, shared by ``_step_numpy`` and ``_step_compiled``."""
+
+    __slots__ = ("ga", "info", "qscale", "tol_q", "noise", "dq_prev", "theta", "res_ratio", "inc", "F_last")
+
+    def __init__(self, ga, info, qscale):
+        self.ga = ga
+        self.info = info
+        self.qscale = qscale                  # 1 + ||q|| from the predictor: Newton moves it by ~1e-6 relative
+        self.tol_q = ga.tol * qscale
+        self.noise = max(ga.NOISE_FACTOR * EPS, ga.NOISE_TOL_FRACTION * ga.tol) * qscale
+        self.dq_prev = None
+        self.theta = np.nan
+        self.res_ratio = np.nan
+        self.inc = np.inf
+        self.F_last = None
+
+    def finite(self, F, phi_norm):
+        """False (and the reason set) for a non-finite residual."""
+        if F < np.inf and phi_norm < np.inf:           # also catches nan
+            return True
+        self.info.reason = "non-finite residual"
+        return False
+
+    def converged(self, k, res, phi_norm, F):
+        """Record the residual tests of iterate k; True if all three tests hold."""
+        info = self.info
+        self.res_ratio = res / info.residual_norm if 0.0 < info.residual_norm < np.inf else np.nan
+        info.residual_norm = res
+        self.F_last = F                         # info.force_residual is formed once, after the loop
+        info.constraint_norm = phi_norm
+        if k > 0 and self.inc <= self.ga.tol and res <= 1.0 and phi_norm <= self.tol_q:
+            info.converged = True
+            info.iterations = k
+            return True
+        return False
+
+    def exhausted(self, k, phi_norm):
+        self.info.reason = (f"no convergence in {k} iterations (increment {self.inc:.2e}, residual "
+                            f"{self.info.residual_norm:.2e} x tolerance, |Phi| {phi_norm:.2e}, contraction "
+                            f"{self.theta:.2f})")
+
+    def contraction(self, dnorm):
+        """(theta, small): the contraction from the previous increment, and whether dnorm is below the tolerance
+        (then it says nothing about the contraction, and only the residual's decrease can call for a refresh)."""
+        return (dnorm / self.dq_prev if self.dq_prev > 0.0 else 0.0), dnorm <= self.tol_q
+
+    def slow(self, theta, small, dnorm, k):
+        """True if a reused matrix contracts too slowly (more than refresh_iterations further iterations)."""
+        return self.ga._remaining(np.nan if small else theta, dnorm, self.tol_q, self.res_ratio,
+                                  self.info.residual_norm, k) > self.ga.refresh_iterations
+
+    def diverges(self, theta, small):
+        """Increments grow and so does the residual (the first increment after the predictor can be much smaller
+        than the next one while the residual falls steadily); the reason is set."""
+        if theta > self.ga.THETA_DIVERGE and not small and not self.res_ratio < 1.0:
+            self.info.reason = f"Newton diverges (contraction {theta:.2f})"
+            return True
+        return False
+
+    def increment(self, dnorm):
+        """Record an accepted increment: eta ||dq|| / (1 + ||q||) with Hairer & Wanner's eta."""
+        theta = self.theta
+        if theta != theta or dnorm <= self.noise:
+            eta = 1.0                         # first increment with this matrix, or noise level
+        elif theta < 1.0:
+            eta = theta / (1.0 - theta)
+        else:
+            eta = np.inf                      # not contracting (yet): a small increment proves nothing
+        self.inc = eta * dnorm / self.qscale
+        self.info.increment_norm = self.inc
+        self.info.contraction = theta
+        self.dq_prev = dnorm
+
 
 class GeneralizedAlpha:
     """Generalized-alpha method of Arnold & Bruls (2007) for index-3 DAEs, scaled iteration matrix, modified Newton.
@@ -260,9 +375,9 @@ class GeneralizedAlpha:
     refresh_iterations : int
         Modified Newton refreshes (re-evaluates and refactors) the matrix when the observed contraction
         predicts more than this many further iterations, or when it does not contract.
-    predictor : {"history", "auto", "secant", "position", "velocity", "extrapolate"}
-        Newton's starting point (see ``_predict``); "history" and "auto" are robust with stiff modes, "history"
-        (the default) is O(h^3) in position on smooth motion without using the accelerations.
+    compiled : bool
+        Use the compiled kernels (saddle_lu_nb) on the banded fast path if numba loads them; False, or numba
+        unavailable, or BOOMSIM_NUMBA=0: the numpy reference path.
 
     Attributes
     ----------
@@ -270,22 +385,36 @@ class GeneralizedAlpha:
         Method coefficients (Arnold-Bruls sign convention, THEORY_NOTES (c)).
     order : int
         Order of accuracy in q, v (and in lam with the perturbed start or after the start transient).
+    kernels : module or None
+        The compiled kernel module in use (None: numpy path).
     """
 
     order = 2
+    NEWTON_TOL = 1e-10              # relative increment ||dq||/(1+||q||), and constraint residual / (1 + ||q||) [m]
+    FORCE_TOL = 1e-8                # residual relative to the force level (lam to ~1e-8 of the largest force)
+    MAX_NEWTON_ITERATIONS = 15      # more than this means the step is too large: reject and halve
+    REFRESH_ITERATIONS = 3          # refresh a reused matrix when more further iterations are predicted (README)
+    THETA_DIVERGE = 2.0             # increments growing faster than this while the residual grows: Newton diverges
+    REFRESH_AFTER_ITERATIONS = 5    # a step that needed more solves than this refactors at the start of the next
+    INITIAL_PHI_TOL = 1e-8          # ||Phi(q0)|| above this (x (1 + ||q0||)) is an inconsistent start, not round-off
+    ROUNDOFF_FACTOR = 10.0          # residual floor = this x eps x (1 + |q|) x (row diagonal) / (beta h^2)
+    NOISE_FACTOR = 100.0            # increments below this x eps x (1 + |q|), or below NOISE_TOL_FRACTION x tol x
+    NOISE_TOL_FRACTION = 1e-2       # (1 + |q|), are noise: accepted without a contraction estimate
+    EXTRAPOLATE_MIN_DALPHA = 0.05   # the first steps' predictor uses da/dt = (acc - a)/((alpha_m - alpha_f) h)
+                                    # only when |alpha_m - alpha_f| is at least this; nearer 1 it amplifies noise
+    ROTATION_NEGLIGIBLE = 1e-12     # a reused matrix is not turned (see _rotation) for smaller rotation entries
+    H_RELATIVE_MATCH = 1e-9         # a cached factorisation is reused for step sizes equal to this relative precision
+    DEFAULT_MIN_STEP_FRACTION = 2.0**-10   # advance(): default h_min = h * this
 
     def __init__(self, rho_inf=0.8, *, tol=NEWTON_TOL, force_tol=FORCE_TOL, max_iterations=MAX_NEWTON_ITERATIONS,
                  modified_newton=True, scaled=True, equilibrate=True,
-                 refresh_iterations=REFRESH_ITERATIONS, predictor=PREDICTOR, compiled=True):
+                 refresh_iterations=REFRESH_ITERATIONS, compiled=True):
         if not (np.isfinite(rho_inf) and 0.0 <= rho_inf <= 1.0):
             raise ValueError(f"rho_inf must be in [0, 1], got {rho_inf!r}")
         if not (np.isfinite(tol) and tol > 0.0):
             raise ValueError(f"tol must be > 0, got {tol!r}")
         if int(max_iterations) < 1:
             raise ValueError(f"max_iterations must be >= 1, got {max_iterations!r}")
-        if predictor not in PREDICTORS:
-            raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
-        self.predictor = predictor
         if int(refresh_iterations) < 1:
             raise ValueError(f"refresh_iterations must be >= 1, got {refresh_iterations!r}")
         self.rho_inf = float(rho_inf)
@@ -303,10 +432,9 @@ class GeneralizedAlpha:
         self.equilibrate = bool(equilibrate)
         self.refresh_iterations = int(refresh_iterations)
         self._cache = None          # (problem, n, m), _Factorization, h: reused by modified Newton
-        # compiled kernels (saddle_lu_nb) for the banded fast path, or None: the numpy reference path
-        self.kernels = saddle_solvers.kernels() if compiled else None
         self._counters = dict(time_residual=0.0, time_jacobian=0.0, time_factorization=0.0, time_solve=0.0,
                               factorizations=0)
+        self.kernels = saddle_solvers.kernels() if compiled else None
 
     # ------------------------------------------------------------------------------------------------------------
     def reset_cache(self):
@@ -369,9 +497,9 @@ class GeneralizedAlpha:
         t0 = float(t0)
         fac, Phi, Phi_q, M = self._consistent_solve(problem, t0, q0)
         phi_norm = np.max(np.abs(Phi), initial=0.0)
-        if phi_norm > INITIAL_PHI_TOL * (1.0 + np.max(np.abs(q0))):
+        if phi_norm > self.INITIAL_PHI_TOL * (1.0 + np.max(np.abs(q0))):
             raise ValueError(f"q0 violates the constraints: max|Phi(q0, t0)| = {phi_norm:.3e} "
-                             f"(limit {INITIAL_PHI_TOL:.1e} x (1 + |q0|)); project q0 first")
+                             f"(limit {self.INITIAL_PHI_TOL:.1e} x (1 + |q0|)); project q0 first")
         rhs_v = np.asarray(problem.constraint_velocity_rhs(q0, t0), float).reshape(m)
         v = fac.solve(np.concatenate([M @ v0, rhs_v]))[:n]
         a0, lam0 = self._consistent_acceleration(problem, t0, q0, v, fac)
@@ -446,6 +574,7 @@ class GeneralizedAlpha:
         S, G = self._tangent(problem, q, v, state.lam, t1, h, M)
         return sp.bmat([[S, G.T], [G, None]], format="csc")
 
+
     def _build(self, problem, q, v, lam, t, h, M, c):
         """Evaluate the tangent at (q, v, lam, t) and factor the (scaled, equilibrated) iteration matrix."""
         t_b = time.perf_counter()
@@ -453,20 +582,15 @@ class GeneralizedAlpha:
         beta = self.beta
         s = beta * h * h if self.scaled else 1.0
         cM = (1.0 - self.alpha_m) / (1.0 - self.alpha_f) / (beta * h * h) * s
-        if getattr(problem, "saddle_layout", None) is not None and hasattr(problem, "saddle_values"):
+        # the round-off floor of the residual test: row diagonals of the *scaled* matrix (module docstring)
+        floor = (self.ROUNDOFF_FACTOR * EPS / (beta * h * h), beta * h * h / s)
+        if _banded(problem):
             # values on the problem's fixed, banded-orderable pattern: no scipy.sparse object, banded LU
             t_a = time.perf_counter()
             values, diag_S = problem.saddle_values(q, v, lam, t, cM, self.gamma / (beta * h) * s, s)
             self._counters["time_jacobian"] += time.perf_counter() - t_a
             fac = _BandedFactorization(problem.saddle_layout, values, diag_S, self.equilibrate, self.kernels,
-                                       floor=(ROUNDOFF_FACTOR * EPS / (beta * h * h), beta * h * h / s))
-        elif hasattr(problem, "saddle_matrix"):
-            # the problem assembles [[S, Phi_q^T], [Phi_q, 0]] on its own fixed pattern (no sparse arithmetic)
-            t_a = time.perf_counter()
-            A, diag_S = problem.saddle_matrix(q, v, lam, t, cM, self.gamma / (beta * h) * s, s)
-            self._counters["time_jacobian"] += time.perf_counter() - t_a
-            fac = _Factorization(None, None, self.equilibrate,
-                                 saddle=(A, problem.n_coords, problem.n_constraints, diag_S))
+                                       floor=floor)
         else:
             if M is None:
                 M = _as_sparse(problem.mass(t), (problem.n_coords, problem.n_coords))
@@ -477,75 +601,59 @@ class GeneralizedAlpha:
         fac.frame = None
         if hasattr(problem, "rotation") and getattr(problem, "rotating_triples", None) is not None:
             fac.frame = problem.rotation(q, t)
-        # row diagonals of the *scaled* matrix set the round-off floor of the residual test
         if getattr(fac, "floor_unit", None) is None:
-            diag_scaled = np.abs(fac.diag_S * (beta * h * h / s))
-            fac.floor_unit = ROUNDOFF_FACTOR * EPS / (beta * h * h) * diag_scaled + DIAG_FLOOR
+            fac.floor_unit = floor[0] * np.abs(fac.diag_S * floor[1]) + DIAG_FLOOR
         self._counters["time_factorization"] += time.perf_counter() - t_b
         self._counters["factorizations"] += 1
         self._cache = (c, fac, h)
         return fac
 
+    def _reusable(self, problem, n, m, h, compiled):
+        """The cached factorisation if modified Newton may reuse it for this problem and step size, else None."""
+        if not self.modified_newton or self._cache is None:
+            return None
+        ckey, cfac, ch = self._cache
+        if ckey[0] is not problem or ckey[1] != n or ckey[2] != m or abs(ch - h) > self.H_RELATIVE_MATCH * h:
+            return None
+        if compiled and getattr(cfac, "kernels", None) is None:
+            return None
+        return cfac
+
+    def _has_history(self, state):
+        """True if the quadratic predictor has its three positions (two accepted steps)."""
+        return state.dq_prev is not None and state.h_last > 0.0 and state.h_prev > 0.0
+
     def _predict(self, state, h):
         """Predicted auxiliary acceleration acc_{n+1}: Newton's starting point only, not the result.
 
-        The boom has stiff, numerically damped components (cross-section gradients with 1e-9 kg m^2 inertia,
-        the short early boom's bending modes, omega h >> 1) whose accelerations can reach 1e9 m/s^2 after a
-        small force imbalance and which alternate in sign from step to step.  Any predictor that extrapolates
-        a or v moves such a coordinate by metres and Newton then fails (observed on the assembled boom);
-        holding the position is right for them.  Smooth coordinates want the O(h^3) extrapolation.
-
-        "history" (default): the quadratic through the last three accepted positions q_{n-2}, q_{n-1}, q_n,
-            evaluated at t_n + h ("auto" until two steps exist).  It uses positions only, so the stiff
-            coordinates' alternating accelerations do not enter; their position noise is amplified by at most
-            the Lagrange weights (7 for equal steps, <= 17 after a doubling).  On the 100 s Fig. 7(b) run it
-            starts Newton 3-30x closer than "auto" after the first seconds (the slaved cross-section
-            gradients are smooth in position, noisy in acceleration), which cut LU refreshes by 37 % for
-            10 % more iterations: 6-9 % less CPU time (benchmarks/bench_performance.py --headline).
-        "auto": per coordinate, the extrapolated step (below) where it agrees with the secant step
-            (h/h_last) (q_n - q_{n-1}) to within the secant step's size, else no motion (dq = 0).
-        "secant": the secant step; "position": q_{n+1} = q_n; "velocity": q_n + h v_n.
-        "extrapolate": a_{n+1} = a_n + h da/dt with h da/dt ~ (acc_n - a_n)/(alpha_m - alpha_f) (acc_n
-            approximates a(t_n + (alpha_m - alpha_f) h); constant a when |alpha_m - alpha_f| is small).
-        On the first step (no history) the secant step is h v_0.
+        Positions only, so that the stiff, numerically damped coordinates (cross-section gradients whose
+        accelerations reach 1e9 m/s^2 and alternate in sign from step to step) are held: the quadratic through
+        the last three accepted positions q_{n-2}, q_{n-1}, q_n evaluated at t_n + h (O(h^3) on smooth motion;
+        position noise amplified by at most the Lagrange weights, 7 for equal steps, <= 17 after a doubling).
+        Before two steps exist, per coordinate: the O(h^3) extrapolation with the linearly extrapolated true
+        acceleration (``_extrapolated``) where it agrees with the secant step (h/h_last)(q_n - q_{n-1}) (h v_0
+        on the first step) to within the secant step's size, else no motion.  Measurements: README.md.
         """
-        am, af, beta = self.alpha_m, self.alpha_f, self.beta
+        beta = self.beta
         if self._has_history(state):
             # the quadratic through q_{n-2}, q_{n-1}, q_n (Newton's divided differences) evaluated at t_n + h
             s1 = state.dq_last * (1.0 / state.h_last)
             s2 = state.dq_prev * (1.0 / state.h_prev)
             dq = h * s1 + (h * (h + state.h_last) / (state.h_last + state.h_prev)) * (s1 - s2)
             return (dq - h * state.v - h * h * (0.5 - beta) * state.acc) / (h * h * beta)
-        if self.predictor in ("auto", "secant", "history"):
-            if state.dq_last is None or state.h_last <= 0.0:
-                dq_sec = h * state.v                          # first step: the (projected) initial velocity
-            else:
-                dq_sec = (h / state.h_last) * state.dq_last
-            if self.predictor == "secant":
-                dq = dq_sec
-            else:
-                # coordinate-wise: where the extrapolated step agrees with the secant step to within the
-                # secant step's size the motion is smooth and the O(h^3) extrapolation is used; elsewhere
-                # (stiff, numerically damped components, which alternate in sign) the position is held
-                dq_ext = h * h * beta * self._extrapolated(state) + h * state.v + h * h * (0.5 - beta) * state.acc
-                dq = np.where(np.abs(dq_ext - dq_sec) <= np.abs(dq_sec), dq_ext, 0.0)
-            return (dq - h * state.v - h * h * (0.5 - beta) * state.acc) / (h * h * beta)
-        if self.predictor == "position":
-            return -(state.v / h + (0.5 - beta) * state.acc) / beta
-        if self.predictor == "velocity":
-            return -(0.5 - beta) / beta * state.acc
-        return self._extrapolated(state)
-
-    def _has_history(self, state):
-        """True if the "history" predictor has its three positions (two accepted steps)."""
-        return (self.predictor == "history" and state.dq_prev is not None and state.h_last > 0.0
-                and state.h_prev > 0.0)
+        if state.dq_last is None or state.h_last <= 0.0:
+            dq_sec = h * state.v                          # first step: the (projected) initial velocity
+        else:
+            dq_sec = (h / state.h_last) * state.dq_last
+        dq_ext = h * h * beta * self._extrapolated(state) + h * state.v + h * h * (0.5 - beta) * state.acc
+        dq = np.where(np.abs(dq_ext - dq_sec) <= np.abs(dq_sec), dq_ext, 0.0)
+        return (dq - h * state.v - h * h * (0.5 - beta) * state.acc) / (h * h * beta)
 
     def _extrapolated(self, state):
         """acc_{n+1} for the linearly extrapolated true acceleration (constant if alpha_m ~ alpha_f)."""
         am, af = self.alpha_m, self.alpha_f
         a1 = state.a
-        if abs(am - af) >= EXTRAPOLATE_MIN_DALPHA:
+        if abs(am - af) >= self.EXTRAPOLATE_MIN_DALPHA:
             a1 = state.a + (state.acc - state.a) / (am - af)
         return ((1.0 - af) * a1 + af * state.a - am * state.acc) / (1.0 - am)
 
@@ -562,22 +670,18 @@ class GeneralizedAlpha:
             return np.inf                 # would run out of iterations
         return need
 
-    @staticmethod
-    def _rotation(problem, fac, q, t):
+    def _rotation(self, problem, fac, q, t):
         """Rotation (3 x 3) of the problem's body frame since ``fac`` was evaluated, or None (none or negligible).
 
         The iteration matrix of a rigidly turned configuration is the turned matrix, A(Q q) = Q A(q) Q^T
         (elastic forces and constraint Jacobians are objective; mass and the moving-mesh terms are scalar
-        (x) I3), so a reused LU is applied as x = Q A_old^-1 Q^T b (``_solve``).  For the boom spinning at
-        3 rpm this is what keeps a one-step-old matrix usable: its contraction rate is 0.2-2 unturned
-        (the stiff axial direction of every element turned by 0.2 deg, seen by the soft bending ones) and
-        0.05-0.1 turned, the rest being the change of the length and the deformation.
+        (x) I3), so a reused LU is applied as x = Q A_old^-1 Q^T b (``_solve``).
         """
         frame = getattr(fac, "frame", None)
         if frame is None:
             return None
         rot = problem.rotation(q, t) @ frame.T
-        if np.abs(rot - np.eye(3)).max() <= ROTATION_NEGLIGIBLE:
+        if np.abs(rot - np.eye(3)).max() <= self.ROTATION_NEGLIGIBLE:
             return None
         return rot
 
@@ -599,55 +703,55 @@ class GeneralizedAlpha:
 
     def _step_to(self, problem, state, t1, scale=None):
         """One step state.t -> t1; the compiled path when the kernels are loaded and the problem is banded."""
-        if self.kernels is not None and _compiled_problem(problem):
-            return self._step_compiled(problem, state, t1, scale)
-        return self._step_numpy(problem, state, t1, scale)
-
-    def _step_numpy(self, problem, state, t1, scale=None):
-        """One step, numpy reference path (any problem)."""
         h = t1 - state.t
         if not (np.isfinite(h) and h > 0.0):
             raise ValueError(f"step size h must be > 0 s, got {h!r}")
+        if state.jerk is not None:
+            # start on the second-order solution: acc_0 = a(t_0 + (alpha_m - alpha_f) h) to O(h^2)
+            state = dataclasses.replace(state, acc=state.a + (self.alpha_m - self.alpha_f) * h * state.jerk,
+                                        jerk=None)
+        if self.kernels is not None and _compiled_problem(problem):
+            return self._step_compiled(problem, state, t1, h, scale)
+        return self._step_numpy(problem, state, t1, h, scale)
+
+    def _finish(self, problem, state, t1, h, info, nw, k, r_norm):
+        """After the Newton loop: force_residual, the failure (NewtonFailure, cache dropped) or the cache policy."""
+        if nw.F_last is not None:
+            info.force_residual = r_norm / nw.F_last if nw.F_last > 0.0 else 0.0
+        if not info.converged:
+            self._cache = None
+            info.iterations = k
+            raise NewtonFailure(f"generalized-alpha step t={state.t:.9g} s -> {t1:.9g} s (h={h:.3g} s) failed: "
+                                f"{info.reason}", t=state.t, h=h, reason=info.reason, info=info)
+        if info.iterations > self.REFRESH_AFTER_ITERATIONS:
+            self._cache = None        # slow convergence: start the next step with a fresh matrix
+
+    def _step_numpy(self, problem, state, t1, h, scale):
+        """One step on the numpy reference path (any problem)."""
         n, m = int(problem.n_coords), int(problem.n_constraints)
         am, af, beta, gamma = self.alpha_m, self.alpha_f, self.beta, self.gamma
         bh2 = beta * h * h
         s = bh2 if self.scaled else 1.0
         info = StepInfo()
         cnt = self._counters
-
-        if state.jerk is not None:
-            # start on the second-order solution: acc_0 = a(t_0 + (alpha_m - alpha_f) h) to O(h^2)
-            state = dataclasses.replace(state, acc=state.a + (self.alpha_m - self.alpha_f) * h * state.jerk,
-                                        jerk=None)
         fast_mass = hasattr(problem, "mass_product")      # M a without an assembled M (optional fast path)
+        fast_residual = hasattr(problem, "constraint_residual")
         M = None if fast_mass else _as_sparse(problem.mass(t1), (n, n))
         # affine maps q_{n+1} -> acc_{n+1}, v_{n+1}, a_{n+1} (Arnold-Bruls update formulas)
         q_base = state.q + h * state.v + h * h * (0.5 - beta) * state.acc
         v_base = state.v + h * (1.0 - gamma) * state.acc
         a_base = (am * state.acc - af * state.a) / (1.0 - af)
         a_coef = (1.0 - am) / (1.0 - af)
-        acc1 = self._predict(state, h)
-        q = q_base + bh2 * acc1
+        q = q_base + bh2 * self._predict(state, h)
         lam = state.lam.copy()
-
         key = (problem, n, m)      # the problem object itself (not its id, which may be recycled)
-        fac = None
+        fac = self._reusable(problem, n, m, h, False)
         built_at = -1               # iteration at which the current matrix was evaluated (-1: previous step)
-        if self.modified_newton and self._cache is not None:
-            ckey, cfac, ch = self._cache
-            if ckey[0] is problem and ckey[1:] == key[1:] and abs(ch - h) <= H_RELATIVE_MATCH * h:
-                fac = cfac
         rot = None if fac is None else self._rotation(problem, fac, q, t1)   # turn since fac was evaluated
-        dq_prev = None
-        theta = np.nan
-        res_ratio = np.nan
-        inc = np.inf
         R = np.empty(n + m)
-        F_last = None
+        nw = _NewtonMonitor(self, info, 1.0 + _amax(q))
         perf = time.perf_counter
-        fast_residual = hasattr(problem, "constraint_residual")
-        # the length scale 1 + ||q|| of the tolerances, from the predictor: Newton moves it by ~1e-6 relative
-        qscale = 1.0 + _amax(q)
+        r = None
         for k in range(self.max_iterations + 1):
             acc1 = (q - q_base) * (1.0 / bh2)
             v = v_base + (h * gamma) * acc1
@@ -668,21 +772,13 @@ class GeneralizedAlpha:
             if fac is not None:
                 # residual relative to the force level, with the round-off floor of a = beta'(q - q_base)
                 F = _amax(Ma) + _amax(f) + _amax(cf)
-                if not (F < np.inf and phi_norm < np.inf):      # also catches nan
-                    info.reason = "non-finite residual"
+                if not nw.finite(F, phi_norm):
                     break
-                res = _amax(r / (self.force_tol * F + qscale * fac.floor_unit))
-                res_ratio = res / info.residual_norm if 0.0 < info.residual_norm < np.inf else np.nan
-                info.residual_norm = res
-                F_last = F                        # info.force_residual is formed once, after the loop
-                info.constraint_norm = phi_norm
-                if k > 0 and inc <= self.tol and res <= 1.0 and phi_norm <= self.tol * qscale:
-                    info.converged = True
-                    info.iterations = k
+                res = _amax(r / (self.force_tol * F + nw.qscale * fac.floor_unit))
+                if nw.converged(k, res, phi_norm, F):
                     break
             if k == self.max_iterations:
-                info.reason = (f"no convergence in {k} iterations (increment {inc:.2e}, residual "
-                               f"{info.residual_norm:.2e} x tolerance, |Phi| {phi_norm:.2e}, contraction {theta:.2f})")
+                nw.exhausted(k, phi_norm)
                 break
             try:
                 if fac is None or not self.modified_newton:
@@ -692,14 +788,9 @@ class GeneralizedAlpha:
                     info.factorizations += 1
                 dx = self._solve(problem, fac, R, cnt, rot)
                 dnorm = _amax(dx[:n] if scale is None else dx[:n] * scale)
-                if dq_prev is not None:
-                    theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
-                    # below the tolerance (or at round-off) increments say nothing about the contraction;
-                    # then only the residual's decrease can call for a refresh
-                    small = dnorm <= self.tol * qscale
-                    slow = self._remaining(np.nan if small else theta, dnorm, self.tol * qscale, res_ratio,
-                                           info.residual_norm, k) > self.refresh_iterations
-                    if slow and built_at != k:
+                if nw.dq_prev is not None:
+                    theta, small = nw.contraction(dnorm)
+                    if built_at != k and nw.slow(theta, small, dnorm, k):
                         # reused matrix contracts too slowly: re-evaluate at the current iterate and redo the solve
                         fac = self._build(problem, q, v, lam, t1, h, M, key)
                         built_at = k
@@ -707,59 +798,30 @@ class GeneralizedAlpha:
                         info.factorizations += 1
                         dx = fac.solve(R, cnt)
                         dnorm = _amax(dx[:n] if scale is None else dx[:n] * scale)
-                        theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
-                        small = dnorm <= self.tol * qscale
-                    # divergence: increments grow and so does the residual (the first increment after the
-                    # predictor can be much smaller than the next one while the residual falls steadily)
-                    if theta > THETA_DIVERGE and not small and not res_ratio < 1.0:
-                        info.reason = f"Newton diverges (contraction {theta:.2f})"
+                        theta, small = nw.contraction(dnorm)
+                    nw.theta = theta
+                    if nw.diverges(theta, small):
                         break
             except NewtonFailure as exc:
                 info.reason = exc.reason or str(exc)
                 break
-            if theta != theta or dnorm <= max(NOISE_FACTOR * EPS, NOISE_TOL_FRACTION * self.tol) * qscale:
-                eta = 1.0                         # first increment with this matrix, or noise level
-            elif theta < 1.0:
-                eta = theta / (1.0 - theta)
-            else:
-                eta = np.inf                      # not contracting (yet): a small increment proves nothing
-            inc = eta * dnorm / qscale
-            info.increment_norm = inc
-            info.contraction = theta
-            dq_prev = dnorm
+            nw.increment(dnorm)
             q = q - dx[:n]
             lam = lam - dx[n:] * (1.0 / s)
-        if F_last is not None:
-            info.force_residual = _amax(r) / F_last if F_last > 0.0 else 0.0
-        if not info.converged:
-            self._cache = None
-            info.iterations = k
-            raise NewtonFailure(f"generalized-alpha step t={state.t:.9g} s -> {t1:.9g} s (h={h:.3g} s) failed: "
-                                f"{info.reason}", t=state.t, h=h, reason=info.reason, info=info)
-        if info.iterations > REFRESH_AFTER_ITERATIONS:
-            self._cache = None        # slow convergence: start the next step with a fresh matrix
+        self._finish(problem, state, t1, h, info, nw, k, None if r is None else _amax(r))
         return AlphaState(float(t1), q, v, a, acc1, lam, q - state.q, h,
                           dq_prev=state.dq_last, h_prev=state.h_last), info
 
-    # ------------------------------------------------------------------------------------------------------------
-
-    def _step_compiled(self, problem, state, t1, scale=None):
-        """One step on the compiled path: the same Newton iteration as ``_step_numpy`` (same tests, same
-        decisions), its vector arithmetic in saddle_lu_nb kernels on one work array per step, the LU and its
-        solves compiled.  The problem gets views of that work array, which change between calls."""
+    def _step_compiled(self, problem, state, t1, h, scale):
+        """One step on the compiled path: ``_step_numpy``'s iteration (the same monitor, the same decisions),
+        its vector arithmetic in saddle_lu_nb kernels on one work array W per step, LU and solves compiled."""
         kn = self.kernels
-        h = t1 - state.t
-        if not (h > 0.0 and h < np.inf):
-            raise ValueError(f"step size h must be > 0 s, got {h!r}")
         n, m = problem.n_coords, problem.n_constraints
         am, af, beta, gamma = self.alpha_m, self.alpha_f, self.beta, self.gamma
         bh2 = beta * h * h
         s = bh2 if self.scaled else 1.0
         info = StepInfo()
         cnt = self._counters
-        if state.jerk is not None:
-            state = dataclasses.replace(state, acc=state.a + (self.alpha_m - self.alpha_f) * h * state.jerk,
-                                        jerk=None)
         a_coef = (1.0 - am) / (1.0 - af)
         inv_bh2, hg, inv_s = 1.0 / bh2, h * gamma, 1.0 / s
         W = np.empty((kn.W_ROWS, n))
@@ -773,54 +835,34 @@ class GeneralizedAlpha:
             qmax = _amax(q)
             kn.iterate(W, inv_bh2, hg, a_coef)
         lam = state.lam.copy()
-        qscale = 1.0 + qmax               # the tolerances' length scale, from the predictor
-
-        fac = None
+        key = (problem, n, m)
+        fac = self._reusable(problem, n, m, h, True)
         built_at = -1
-        if self.modified_newton and self._cache is not None:
-            ckey, cfac, ch = self._cache
-            if (ckey[0] is problem and ckey[1] == n and ckey[2] == m and abs(ch - h) <= H_RELATIVE_MATCH * h
-                    and getattr(cfac, "kernels", None) is not None):
-                fac = cfac
         rot = None if fac is None else self._rotation(problem, fac, q, t1)
         tri = _triples(problem)
-        key = (problem, n, m)
-        dq_prev = None
-        theta = np.nan
-        res_ratio = np.nan
-        inc = np.inf
         R = np.empty(n + m)
         dx = np.empty(n + m)
-        F_last = None
-        r_norm = 0.0
-        tol_q = self.tol * qscale
-        noise = max(NOISE_FACTOR * EPS, NOISE_TOL_FRACTION * self.tol) * qscale
-        perf = time.perf_counter
+        nw = _NewtonMonitor(self, info, 1.0 + qmax)
+        qscale = nw.qscale
         force_tol = self.force_tol
-        k = 0
+        perf = time.perf_counter
+        r_norm = 0.0
         for k in range(self.max_iterations + 1):
             t_a = perf()
             f = problem.forces(q, v, t1, False)[0]
             Phi, cf = problem.constraint_residual(q, t1, lam)
             Ma = problem.mass_product(a, t1)
             cnt["time_residual"] += perf() - t_a
-            phi_norm, F, res, r_norm = kn.residual(Ma, f, cf, Phi, _NO_FLOOR if fac is None else fac.floor_unit,
+            # R = [s r, Phi], the norms and the residual test in one pass
+            phi_norm, F, res, r_norm = kn.residual(Ma, f, cf, Phi, _NO_ARRAY if fac is None else fac.floor_unit,
                                                    R, s, force_tol, qscale)
             if fac is not None:
-                if not (F < np.inf and phi_norm < np.inf):      # also catches nan
-                    info.reason = "non-finite residual"
+                if not nw.finite(F, phi_norm):
                     break
-                res_ratio = res / info.residual_norm if 0.0 < info.residual_norm < np.inf else np.nan
-                info.residual_norm = res
-                F_last = F
-                info.constraint_norm = phi_norm
-                if k > 0 and inc <= self.tol and res <= 1.0 and phi_norm <= tol_q:
-                    info.converged = True
-                    info.iterations = k
+                if nw.converged(k, res, phi_norm, F):
                     break
             if k == self.max_iterations:
-                info.reason = (f"no convergence in {k} iterations (increment {inc:.2e}, residual "
-                               f"{info.residual_norm:.2e} x tolerance, |Phi| {phi_norm:.2e}, contraction {theta:.2f})")
+                nw.exhausted(k, phi_norm)
                 break
             try:
                 if fac is None or not self.modified_newton:
@@ -829,44 +871,24 @@ class GeneralizedAlpha:
                     rot = None
                     info.factorizations += 1
                 dnorm = fac.solve_turned(R, cnt, tri, rot, scale, dx)[1]
-                if dq_prev is not None:
-                    theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
-                    small = dnorm <= tol_q
-                    if (built_at != k and self._remaining(np.nan if small else theta, dnorm, tol_q, res_ratio,
-                                                          info.residual_norm, k) > self.refresh_iterations):
+                if nw.dq_prev is not None:
+                    theta, small = nw.contraction(dnorm)
+                    if built_at != k and nw.slow(theta, small, dnorm, k):
                         fac = self._build(problem, q, v, lam, t1, h, None, key)
                         built_at = k
                         rot = None
                         info.factorizations += 1
                         dnorm = fac.solve_turned(R, cnt, tri, None, scale, dx)[1]
-                        theta = dnorm / dq_prev if dq_prev > 0.0 else 0.0
-                        small = dnorm <= tol_q
-                    if theta > THETA_DIVERGE and not small and not res_ratio < 1.0:
-                        info.reason = f"Newton diverges (contraction {theta:.2f})"
+                        theta, small = nw.contraction(dnorm)
+                    nw.theta = theta
+                    if nw.diverges(theta, small):
                         break
             except NewtonFailure as exc:
                 info.reason = exc.reason or str(exc)
                 break
-            if theta != theta or dnorm <= noise:
-                eta = 1.0
-            elif theta < 1.0:
-                eta = theta / (1.0 - theta)
-            else:
-                eta = np.inf
-            inc = eta * dnorm / qscale
-            info.increment_norm = inc
-            info.contraction = theta
-            dq_prev = dnorm
-            kn.update(W, lam, dx, inv_s, inv_bh2, hg, a_coef)
-        if F_last is not None:
-            info.force_residual = r_norm / F_last if F_last > 0.0 else 0.0
-        if not info.converged:
-            self._cache = None
-            info.iterations = k
-            raise NewtonFailure(f"generalized-alpha step t={state.t:.9g} s -> {t1:.9g} s (h={h:.3g} s) failed: "
-                                f"{info.reason}", t=state.t, h=h, reason=info.reason, info=info)
-        if info.iterations > REFRESH_AFTER_ITERATIONS:
-            self._cache = None
+            nw.increment(dnorm)
+            kn.update(W, lam, dx, inv_s, inv_bh2, hg, a_coef)      # q, lam and with them acc, v, a
+        self._finish(problem, state, t1, h, info, nw, k, r_norm)
         X = kn.finish(W, state.q)
         return AlphaState(float(t1), X[0], X[1], X[2], X[3], lam, X[4], h,
                           dq_prev=state.dq_last, h_prev=state.h_last), info
@@ -890,7 +912,7 @@ class GeneralizedAlpha:
         h = new.t - old.t
         if self.kernels is not None:
             return self.kernels.local_error(new.acc, old.acc, self.error_coefficient * h * h,
-                                            _NO_FLOOR if scale is None else np.ascontiguousarray(scale, float))
+                                            _NO_ARRAY if scale is None else np.ascontiguousarray(scale, float))
         e = np.abs(self.error_coefficient * h * h * (new.acc - old.acc))
         if scale is not None:
             e = e * scale
@@ -905,15 +927,8 @@ class GeneralizedAlpha:
                 error_scale=None, max_attempts=None) -> tuple[AlphaState, AdvanceStats]:
         """Integrate from state.t to exactly t_end with steps <= h; halve on Newton failure.
 
-        Two step-size policies:
-
-        * fixed (``tolerance`` None): steps of h; a remainder between h and 2h is split into two equal steps.
-        * adaptive (``tolerance`` > 0, a length [m]): every accepted step has ``local_error`` <= tolerance;
-          a step above it is rejected and retried with the step the error predicts (local error ~ h^3), and
-          after an accepted step the next step is h_new = h min(GROW_MAX, SAFETY (tol/err)^(1/3)), never
-          above h.  Growth below GROW_MIN is not taken (a constant step keeps the modified-Newton matrix),
-          and each call covers [state.t, t_end] with equal steps, so that a stable step size stays the same
-          across calls (communication steps).  The proposal survives between calls in ``AlphaState.h_next``.
+        Step sizes: ``StepController`` (fixed steps for ``tolerance`` None, else each accepted step has
+        ``local_error`` <= tolerance; the proposal survives between calls in ``AlphaState.h_next``).
 
         Parameters
         ----------
@@ -922,8 +937,8 @@ class GeneralizedAlpha:
             Accepted state at the start [s, ...].
         t_end : float
             End time [s], >= state.t.  The last step lands on it exactly; a remainder between h and 2h is split
-            into two equal steps instead of leaving a tiny last step.  A remainder below STEP_SLACK h (round-off
-            of the caller's time arithmetic) only relabels the state's time.
+            into two equal steps instead of leaving a tiny last step.  A remainder below StepController.SLACK h
+            (round-off of the caller's time arithmetic) only relabels the state's time.
         h : float
             Nominal (maximum) step size [s].
         h_min : float, optional
@@ -954,39 +969,27 @@ class GeneralizedAlpha:
         if not (np.isfinite(h) and h > 0.0):
             raise ValueError(f"step size h must be > 0 s, got {h!r}")
         if h_min is None:
-            h_min = h * DEFAULT_MIN_STEP_FRACTION
+            h_min = h * self.DEFAULT_MIN_STEP_FRACTION
         h_min = float(h_min)
         if not (np.isfinite(h_min) and 0.0 < h_min <= h):
             raise ValueError(f"h_min must be in (0, h], got {h_min!r}")
-        if not np.isfinite(t_end) or t_end < state.t - STEP_SLACK * h:
+        if not np.isfinite(t_end) or t_end < state.t - StepController.SLACK * h:
             raise ValueError(f"t_end={t_end!r} is before the state time {state.t!r}")
-        adaptive = tolerance is not None
-        if adaptive:
+        if tolerance is not None:
             tolerance = float(tolerance)
             if not (np.isfinite(tolerance) and tolerance > 0.0):
                 raise ValueError(f"tolerance must be > 0 m, got {tolerance!r}")
+        ctl = StepController(h, h_min, tolerance, state.h_next)
         stats = AdvanceStats()
         c0 = dict(self._counters)
         t_start = time.perf_counter()
-        h_cur = min(h, state.h_next) if adaptive and state.h_next > 0.0 else h
         while True:
-            remaining = t_end - state.t
-            if remaining <= STEP_SLACK * h:
+            t_next = ctl.next_time(state.t, t_end)
+            if t_next is None:
                 # round-off remainder (|t_end - t| <= 1e-9 h): relabel the time instead of a degenerate step
                 if state.t != t_end:
                     state = dataclasses.replace(state, t=t_end)
                 break
-            if adaptive:
-                # equal steps over the rest of the interval, none longer than h_cur
-                t_next = state.t + remaining / np.ceil(remaining / h_cur * (1.0 - STEP_SLACK))
-                if t_end - t_next <= STEP_SLACK * h:
-                    t_next = t_end
-            elif remaining <= h_cur * (1.0 + STEP_SLACK):
-                t_next = t_end
-            elif remaining < 2.0 * h_cur:
-                t_next = state.t + 0.5 * remaining
-            else:
-                t_next = state.t + h_cur
             h_try = t_next - state.t
             if max_attempts is not None and stats.steps + stats.rejected >= max_attempts:
                 self._fill(stats, c0, t_start)
@@ -1002,51 +1005,36 @@ class GeneralizedAlpha:
                 stats.failures.append((state.t, h_try, exc.reason))
                 if exc.info is not None:
                     stats.newton_iterations += exc.info.iterations
-                if 0.5 * h_try < h_min * (1.0 - STEP_SLACK):
+                if not ctl.newton_failed(h_try):
                     self._fill(stats, c0, t_start)
                     raise NewtonFailure(f"generalized-alpha gave up at t={state.t:.9g} s: step h={h_try:.3g} s "
                                         f"failed and h_min={h_min:.3g} s is reached; last reason: {exc.reason}",
                                         t=state.t, h=h_try, reason=exc.reason, info=exc.info) from exc
-                h_cur = 0.5 * h_try
                 continue
-            if adaptive:
+            err = 0.0
+            if ctl.adaptive:
                 err = self.local_error(state, new_state, scale) / tolerance
-                # local error ~ h^3: the step that would just meet the tolerance, with a safety margin
-                factor = STEP_SAFETY * err ** (-1.0 / 3.0) if err > 0.0 else STEP_GROW_MAX
                 if err > 1.0:
                     stats.rejected += 1
                     stats.error_rejected += 1
                     stats.newton_iterations += info.iterations
                     stats.failures.append((state.t, h_try, f"local error {err:.3g} x tolerance"))
-                    h_new = h_try * max(STEP_SHRINK_MIN, min(factor, STEP_SHRINK_MAX))
-                    if h_new < h_min * (1.0 - STEP_SLACK):
+                    if ctl.rejected_step(err, h_try) is None:
                         self._fill(stats, c0, t_start)
                         raise NewtonFailure(f"generalized-alpha gave up at t={state.t:.9g} s: the local error "
                                             f"{err:.3g} x tolerance needs a step below h_min={h_min:.3g} s",
                                             t=state.t, h=h_try, reason="local error", info=info)
-                    h_cur = h_new
                     continue
                 stats.max_error = max(stats.max_error, err)
-                h_allow = h_try * factor          # the step this error allows (with the safety margin)
-                if h_allow < STEP_KEEP * h_cur:
-                    h_cur = h_allow               # accepted, but near the limit (or a cut step was): shrink
-                else:
-                    # grow by at most STEP_GROW_MAX over the step actually tested (a step cut short to land
-                    # on t_end proves nothing about longer ones), and only by a worthwhile factor
-                    candidate = min(h, h_allow, STEP_GROW_MAX * h_try)
-                    if candidate >= STEP_GROW_MIN * h_cur:
-                        h_cur = candidate
-                # else: keep the step (and with it the modified-Newton factorisation)
-            else:
-                h_cur = min(h, 2.0 * h_cur)
+            ctl.accepted(err, h_try)
             state = new_state
             stats.steps += 1
             stats.newton_iterations += info.iterations
             stats.max_constraint_norm = max(stats.max_constraint_norm, info.constraint_norm)
             stats.min_step = min(stats.min_step, h_try)
             stats.max_step = max(stats.max_step, h_try)
-        if adaptive:
-            state = dataclasses.replace(state, h_next=h_cur)
+        if ctl.adaptive:
+            state = dataclasses.replace(state, h_next=ctl.h_cur)
         self._fill(stats, c0, t_start)
         return state, stats
 
@@ -1058,4 +1046,5 @@ class GeneralizedAlpha:
         stats.time_total = time.perf_counter() - t_start
 
 
-__all__ = ["AlphaState", "StepInfo", "AdvanceStats", "NewtonFailure", "WorkBudgetExceeded", "GeneralizedAlpha", "DAEProblem", "SaddleLayout"]
+__all__ = ["AlphaState", "StepInfo", "AdvanceStats", "NewtonFailure", "WorkBudgetExceeded", "GeneralizedAlpha",
+           "DAEProblem", "SaddleLayout", "StepController"]

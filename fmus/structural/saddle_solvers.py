@@ -299,12 +299,9 @@ class _SolveCheck:
 
 
 class _Factorization:
-    """Equilibrated sparse LU of a saddle-point matrix [[S, G^T], [G, 0]] with its scaling D (A_eq = D A D)."""
+    """Equilibrated sparse LU (SuperLU) of a saddle-point matrix [[S, G^T], [G, 0]] with its scaling D (A_eq = D A D)."""
 
-    def __init__(self, S, G, equilibrate=True, saddle=None):
-        if saddle is not None:
-            self._from_saddle(*saddle, equilibrate)
-            return
+    def __init__(self, S, G, equilibrate=True):
         self._check = _SolveCheck()
         n = S.shape[0]
         m = G.shape[0]
@@ -327,31 +324,6 @@ class _Factorization:
         A = sp.csc_matrix((data, (rows, cols)), shape=(n + m, n + m))
         self.A = A
         self.normA = float(abs(A).sum(axis=1).max()) if n + m else 0.0
-        try:
-            self.lu = spla.splu(A)
-        except RuntimeError as exc:                  # "Factor is exactly singular"
-            raise NewtonFailure(f"iteration matrix is singular: {exc}", reason="singular matrix") from exc
-
-    def _from_saddle(self, A, n, m, diag_S, equilibrate):
-        """The same factorisation from a saddle-point matrix the problem assembled itself (fixed pattern)."""
-        self._check = _SolveCheck()
-        A = A.tocsc()
-        N = n + m
-        cols = np.repeat(np.arange(N), np.diff(A.indptr))
-        rows = A.indices
-        data = A.data.astype(float)
-        self.diag_S = diag_S
-        if equilibrate:
-            g = (rows >= n) & (cols < n)
-            d = _equilibration(diag_S, m, rows[g] - n, cols[g], data[g])
-            data = data * d[rows] * d[cols]
-        else:
-            d = np.ones(N)
-        self.d = d
-        self.n, self.m = n, m
-        A = sp.csc_matrix((data, A.indices, A.indptr), shape=(N, N))
-        self.A = A
-        self.normA = float(np.bincount(rows, weights=np.abs(data), minlength=N).max()) if N else 0.0
         try:
             self.lu = spla.splu(A)
         except RuntimeError as exc:                  # "Factor is exactly singular"
