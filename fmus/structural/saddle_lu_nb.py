@@ -16,7 +16,7 @@ scatter of the values into the band, and the normwise backward-error check with 
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, uint64
 
 DIAG_FLOOR = 1e-300                     # as generalized_alpha.DIAG_FLOOR
 EPS = 2.220446049250313e-16             # np.finfo(float).eps
@@ -150,46 +150,50 @@ def factor(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol):
 def _gbtf2(ab, piv, N, kl, ku):
     """LAPACK dgbtf2 (0-based) on ab (N, 2 kl + ku + 1): A[i, j] at ab[j, kl + ku + i - j]; returns info.
 
-    The inner loops run over slices of one band column (contiguous, no index wraparound): 3x faster than
-    indexing the 2-D array, with the same operations in the same order."""
+    The inner loops index the flat band with unsigned integers, which numba does not wrap around: LLVM then
+    vectorises them (2-3x faster than indexing the 2-D array or its slices, the same operations in the same
+    order, so bit-identical results)."""
     kv = ku + kl
+    ld = ab.shape[1]
+    f = ab.reshape(N * ld)
     info = 0
     ju = 0
     for j in range(N):
-        colj = ab[j]
+        bj = j * ld
         if j + kv < N:                              # the fill-in rows of column j + kv start at zero
             for i in range(kl):
-                ab[j + kv, i] = 0.0
+                f[(j + kv) * ld + i] = 0.0
         km = min(kl, N - 1 - j)
         jp = 0                                      # idamax: the first largest |entry| in the column
-        best = abs(colj[kv])
+        best = abs(f[bj + kv])
         for i in range(1, km + 1):
-            a = abs(colj[kv + i])
+            a = abs(f[bj + kv + i])
             if a > best:
                 best = a
                 jp = i
         piv[j] = jp + j
-        if colj[kv + jp] != 0.0:
+        if f[bj + kv + jp] != 0.0:
             ju = max(ju, min(j + ku + jp, N - 1))
             if jp != 0:                             # interchange rows j and j + jp over columns j..ju
                 for c in range(j, ju + 1):
-                    r0 = kv + j - c
-                    t = ab[c, r0 + jp]
-                    ab[c, r0 + jp] = ab[c, r0]
-                    ab[c, r0] = t
+                    r0 = c * ld + kv + j - c
+                    t = f[r0 + jp]
+                    f[r0 + jp] = f[r0]
+                    f[r0] = t
             if km > 0:
-                rp = 1.0 / colj[kv]
-                mult = colj[kv + 1:kv + 1 + km]
+                rp = 1.0 / f[bj + kv]
+                um = uint64(bj + kv + 1)            # the multipliers l_{j+1..j+km, j}
                 for i in range(km):
-                    mult[i] *= rp
+                    f[um + uint64(i)] *= rp
                 for c in range(j + 1, ju + 1):      # rank-1 update (dger with alpha = -1)
-                    r0 = kv + j - c
-                    ajc = ab[c, r0]
+                    r0 = c * ld + kv + j - c
+                    ajc = f[r0]
                     if ajc != 0.0:
                         t = -ajc
-                        colc = ab[c, r0 + 1:r0 + 1 + km]
+                        uc = uint64(r0 + 1)
                         for i in range(km):
-                            colc[i] += mult[i] * t
+                            ui = uint64(i)
+                            f[uc + ui] += f[um + ui] * t
         elif info == 0:
             info = j + 1
     return info
@@ -197,9 +201,11 @@ def _gbtf2(ab, piv, N, kl, ku):
 
 @njit(cache=True)
 def _gbtrs(ab, piv, kl, ku, x):
-    """LAPACK dgbtrs (no transpose, one right-hand side) in place on x."""
+    """LAPACK dgbtrs (no transpose, one right-hand side) in place on x (unsigned inner indices as _gbtf2)."""
     N = x.size
     kv = kl + ku
+    ld = ab.shape[1]
+    f = ab.reshape(N * ld)
     if kl > 0:
         for j in range(N - 1):
             lm = min(kl, N - 1 - j)
@@ -211,20 +217,22 @@ def _gbtrs(ab, piv, kl, ku, x):
             xj = x[j]
             if xj != 0.0:
                 t = -xj
-                col = ab[j, kv + 1:kv + 1 + lm]
-                xs = x[j + 1:j + 1 + lm]
+                ux = uint64(j + 1)
+                uf = uint64(j * ld + kv + 1)
                 for i in range(lm):
-                    xs[i] += col[i] * t
+                    ui = uint64(i)
+                    x[ux + ui] += f[uf + ui] * t
     for j in range(N - 1, -1, -1):                  # dtbsv: upper triangular, kl + ku super-diagonals
         if x[j] != 0.0:
-            x[j] = x[j] / ab[j, kv]
+            x[j] = x[j] / f[j * ld + kv]
             t = x[j]
             i0 = max(0, j - kv)
             cnt = j - i0
-            col = ab[j, kv - cnt:kv]
-            xs = x[i0:j]
+            ux = uint64(i0)
+            uf = uint64(j * ld + kv - cnt)
             for i in range(cnt):                    # each x_i gets one update per column: order-free
-                xs[i] -= t * col[i]
+                ui = uint64(i)
+                x[ux + ui] -= t * f[uf + ui]
 
 
 @njit(cache=True)
