@@ -26,20 +26,34 @@ CALLBACKS = ("forces", "saddle_values", "saddle_matrix", "mass_product", "constr
              "mass", "rotation", "constraint_velocity_rhs", "constraint_acceleration_rhs")
 
 
+def _wrap(fn, box):
+    """fn, with box[0] summing its time and box[1] counting its calls."""
+    def wrapped(*args, **kw):
+        t0 = time.thread_time()
+        try:
+            return fn(*args, **kw)
+        finally:
+            box[0] += time.thread_time() - t0
+            box[1] += 1
+    return wrapped
+
+
 def timed_problem(problem, box, names=CALLBACKS):
     """Wrap the problem's callbacks (instance attributes shadow the methods) so that box[0] sums their time."""
     for name in names:
         fn = getattr(problem, name, None)
-        if fn is None:
-            continue
+        if fn is not None:
+            setattr(problem, name, _wrap(fn, box))
 
-        def wrapped(*args, _fn=fn, **kw):
-            t0 = time.thread_time()
-            try:
-                return _fn(*args, **kw)
-            finally:
-                box[0] += time.thread_time() - t0
-        setattr(problem, name, wrapped)
+
+def wrapper_overhead(calls=200000):
+    """CPU time a wrapped call costs outside its own timer (it lands on the integrator side) [s per call]."""
+    box = [0.0, 0]
+    w = _wrap(lambda: None, box)
+    t0 = time.thread_time()
+    for _ in range(calls):
+        w()
+    return (time.thread_time() - t0 - box[0]) / calls
 
 
 def run(compiled, seconds):
@@ -51,7 +65,7 @@ def run(compiled, seconds):
         raise SystemExit("the compiled kernels are not available (numba missing or BOOMSIM_NUMBA=0)")
     st = b.initial_state()
     inp = b._neutral_inputs()
-    box = [0.0]
+    box = [0.0, 0]
     timed_problem(b.problem, box)
     timed_problem(b, box, ("error_scale",))      # the lever arms advance asks BoomStructure for
     steps = iters = facs = 0
@@ -68,7 +82,7 @@ def run(compiled, seconds):
         iters += st.newton_iterations
         facs += b.integrator._counters["factorizations"] - c0
         tip = max(tip, abs(b.outputs(st)["tip_deflection_z"]))
-    return dict(steps=steps, iters=iters, facs=facs, total=total, problem=box[0], tip=tip)
+    return dict(steps=steps, iters=iters, facs=facs, total=total, problem=box[0], calls=box[1], tip=tip)
 
 
 def main():
@@ -77,17 +91,21 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     run(True, 0.2)                        # load and warm the kernels outside the timing
+    over = wrapper_overhead()
+    print(f"timing wrapper: {1e6 * over:.2f} us per wrapped call outside its timer, subtracted from the "
+          f"integrator side")
     rows = {False: [], True: []}
     for r in range(args.rounds):
         for compiled in (False, True):
             res = run(compiled, args.seconds)
             rows[compiled].append(res)
-            side = res["total"] - res["problem"]
+            side = res["total"] - res["problem"] - res["calls"] * over
+            res["side"] = side
             print(f"round {r + 1} {'compiled' if compiled else 'numpy   '}: {res['steps']} sub-steps, "
                   f"{res['iters']} Newton iterations, {res['facs']} LU; per sub-step: total "
                   f"{1e6 * res['total'] / res['steps']:.0f} us, problem {1e6 * res['problem'] / res['steps']:.0f} us,"
                   f" integrator {1e6 * side / res['steps']:.0f} us; peak |tip z| {res['tip']:.12e} m", flush=True)
-    med = {c: np.median([(x["total"] - x["problem"]) / x["steps"] for x in rows[c]]) for c in rows}
+    med = {c: np.median([x["side"] / x["steps"] for x in rows[c]]) for c in rows}
     tot = {c: np.median([x["total"] / x["steps"] for x in rows[c]]) for c in rows}
     print(f"median integrator side per sub-step: numpy {1e6 * med[False]:.0f} us, compiled {1e6 * med[True]:.0f} us"
           f" (x{med[False] / med[True]:.1f}); total per sub-step numpy {1e6 * tot[False]:.0f} us, compiled "

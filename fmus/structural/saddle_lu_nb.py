@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit, uint64
 
-DIAG_FLOOR = 1e-300                     # as generalized_alpha.DIAG_FLOOR
+DIAG_FLOOR = 1e-300                     # as saddle_solvers.DIAG_FLOOR
 EPS = 2.220446049250313e-16             # np.finfo(float).eps
 
 

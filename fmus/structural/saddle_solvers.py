@@ -77,8 +77,7 @@ class SaddleLayout:
     lists the unknowns (coordinates 0..n-1, multipliers n..n+m-1) in an order that makes the matrix banded
     (for a chain-like structure: each constraint block next to the coordinates it couples); None: reverse
     Cuthill-McKee on the pattern.  The LU is then LAPACK's banded one (dgbtrf, partial pivoting), whose
-    cost is linear in n + m for a fixed bandwidth: 0.07 ms at n + m = 158 (free hub, 10 elements; half-
-    bandwidths 26) against 0.4 ms for SuperLU.
+    cost is linear in n + m for a fixed bandwidth (measured against SuperLU: fmus/structural/README.md).
 
     Parameters
     ----------
