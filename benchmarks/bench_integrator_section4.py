@@ -1,13 +1,14 @@
 """Integrator-side cost per sub-step of the 10-element section-4 run, numpy reference against compiled kernels.
 
-    .venv/bin/python benchmarks/bench_integrator_section4.py [--seconds 10] [--rounds 3]
+    .venv/bin/python benchmarks/bench_integrator_section4.py [--seconds 10] [--rounds 3] [--kernels]
 
 The section-4 deployment (free hub, 3 rpm, no heat, 10 elements, adaptive 1e-6 m, h <= 0.01 s,
 communication step 0.04 s) is advanced ``--seconds`` with the integrator's numpy path (the reference and
 fallback) and with its compiled kernels (fmus/structural/saddle_lu_nb.py), alternating, ``--rounds`` times.
 Every problem callback (forces, saddle_values, mass_product, constraint_residual, rotation, ...) is timed
 by a wrapper; the integrator side is the rest of ``advance`` (LU, solves, Newton bookkeeping, predictor,
-controller).  Times are the process's CPU time (time.thread_time: a shared machine's waiting does not count).  Prints
+controller).  ``--kernels`` also times one factorisation and one solve of the real iteration matrix
+(t = 0.5 s, N = 158) on both paths (wall time of 300 repetitions each).  Times are the process's CPU time (time.thread_time: a shared machine's waiting does not count).  Prints
 figures, asserts nothing; compare ratios within one run.
 """
 import argparse
@@ -85,11 +86,47 @@ def run(compiled, seconds):
     return dict(steps=steps, iters=iters, facs=facs, total=total, problem=box[0], calls=box[1], tip=tip)
 
 
+def kernels_alone(reps=300):
+    """Wall time of one factorisation and one solve on both paths, the matrix of the run at t = 0.5 s."""
+    from fmus.structural import saddle_solvers as ss
+    cfg = StructuralConfig(hub="free", spin_rate=SPIN_3RPM, thermal_loads=False, time_step=0.01)
+    b = BoomStructure(cfg)
+    st = b.advance(b.initial_state(), 0.5, b._neutral_inputs())
+    a, ga, lay = st.alpha, b.integrator, b.problem.saddle_layout
+    h = 0.01
+    values, diag_S = b.problem.saddle_values(a.q, a.v, a.lam, a.t, (1 - ga.alpha_m) / (1 - ga.alpha_f), ga.gamma * h,
+                                             ga.beta * h * h)
+    rhs = np.random.default_rng(0).normal(size=lay.n + lay.m)
+    out = {}
+    for label, kn in (("numpy", None), ("compiled", ga.kernels)):
+        def factor():
+            return ss._BandedFactorization(lay, values, diag_S, True, kn)
+        fac = factor()
+        fac.solve(rhs)
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            factor()
+        tf = (time.perf_counter() - t0) / reps
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fac.solve(rhs)
+        ts = (time.perf_counter() - t0) / reps
+        out[label] = fac.solve(rhs)
+        print(f"{label:8s}: factorisation {1e6 * tf:.0f} us, solve {1e6 * ts:.1f} us (N = {lay.n + lay.m}, "
+              f"half-bandwidths {lay.kl}, {lay.ku})")
+    d = np.abs(out["numpy"] - out["compiled"]).max() / np.abs(out["numpy"]).max()
+    print(f"solutions differ by {d:.1e} relative")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--kernels", action="store_true")
     args = ap.parse_args()
+    if args.kernels:
+        for _ in range(2):
+            kernels_alone()
     run(True, 0.2)                        # load and warm the kernels outside the timing
     over = wrapper_overhead()
     print(f"timing wrapper: {1e6 * over:.2f} us per wrapped call outside its timer, subtracted from the "
