@@ -59,8 +59,31 @@ from pythonfmu.enums import Fmi2Status
 
 BUILD_INFO_FILE = "boomsim_build.json"   # written into resources/ by build_fmus.py
 DEFAULT_ELEMENTS = 10                    # paper: 10 elements for Figs. 3, 4 and section 4
+MAX_ELEMENTS = 200                       # 5x the 40-element convergence studies; one 0.04 s step of the default
+                                         # scene costs ~1 s at 200 elements, 41 s at 1000 (build 4 s, first step)
 STATE_FORMAT = 1                         # bump when the layout of the saved FMU state changes
 TIME_TOL = 1e-9                          # relative mismatch allowed between the host's time and the state's time
+
+# Work budget of one fmi2DoStep (see BoomFmuBase._work_budget). A kernel whose parameter table has a step length
+# (solver.time_step: structural steps; solver.thermal_max_step: thermal sub-steps) needs at least
+# ceil(H / step) steps for a communication step H, known before it starts: past MAX_WORK_PER_DO_STEP the call is
+# refused at once. Otherwise the kernel may use WORK_FLOOR + WORK_PER_STEP * ceil(H / step) step attempts
+# (accepted and rejected, adaptive steps included), at most MAX_WORK_PER_DO_STEP, and then returns fmi2Discard.
+# Measured (scenes/default.toml, 10 elements, H = solver.time_step = 0.01 s, the first 2 s, every 4th step
+# recorded): at most 92 structural step attempts in one fmi2DoStep during the 0.1 m start, so the floor leaves
+# a margin of 10. An attempt costs ~0.4 ms there (3.9 s of wall time for those 2 s, about 1e4 attempts), so the
+# largest budget, 1e5 attempts, is below a minute at 10 elements.
+WORK_FLOOR = 1000
+WORK_PER_STEP = 100                      # average sub-step down to 1/100 of the step parameter
+MAX_WORK_PER_DO_STEP = 100_000
+
+#: FMI 2.0 co-simulation states of an instance (FMI 2.0.4, section 4.2.4), as named in the log messages.
+INSTANTIATED, INITIALIZATION_MODE, SLAVE_INITIALIZED, TERMINATED = (
+    "instantiated", "initializationMode", "slaveInitialized", "terminated")
+
+
+class WorkBudgetError(RuntimeError):
+    """A kernel used the work budget of one fmi2DoStep (raised by the thermal sub-step counter)."""
 
 #: Node-array shapes, as functions of the element count n.
 SHAPES: dict[str, Callable[[int], tuple[int, ...]]] = {
@@ -77,7 +100,9 @@ class Parameter:
 
     ``field`` names the kernel config field that receives ``to_kernel(value)``. ``field=None`` means the wrapper
     uses the value itself. The FMI type follows the default (bool, int, float or str). ``choices`` restricts strings.
-    Reals must be finite unless ``finite=False``, which admits +-inf but never NaN.
+    Reals must be finite unless ``finite=False``, which admits +-inf but never NaN. ``minimum``/``maximum`` bound a
+    number where values outside are physically meaningless (the description says why); the scene SCHEMA holds
+    the same bounds (tests/test_misuse.py checks that they agree).
     """
 
     name: str
@@ -88,6 +113,8 @@ class Parameter:
     to_kernel: Callable[[Any], Any] | None = None
     choices: tuple[str, ...] = ()
     finite: bool = True
+    minimum: float | None = None      # physical range (inclusive), refused by the setter naming the key
+    maximum: float | None = None
 
 
 @dataclass(frozen=True)
@@ -122,7 +149,9 @@ RPM = 2.0 * math.pi / 60.0   # rad/s per rpm
 #: solver settings from THEORY_NOTES (c), (e) where the kernels do not set them. Each wrapper picks the ones its
 #: kernel uses with ``parameter(name, field=...)``, so two FMUs that share a key share its default and unit.
 CATALOGUE: dict[str, Parameter] = {p.name: p for p in (
-    Parameter("boom.elements", DEFAULT_ELEMENTS, "-", "Number of boom elements n; fixed when the FMU is built"),
+    Parameter("boom.elements", DEFAULT_ELEMENTS, "-", f"Number of boom elements n, 1 to {MAX_ELEMENTS}; fixed when the "
+              f"FMU is built (the convergence studies use up to 40; cost grows faster than n)",
+              minimum=1, maximum=MAX_ELEMENTS),
     Parameter("boom.initial_length", 0.1, "m", "Boom length L(0) (section 4)"),
     Parameter("boom.tip_mass", 1.5, "kg", "Tip mass (section 4)"),
     Parameter("boom.initial_tip_deflection", 1.0e-3, "m", "Initial tip z-deflection in the hub frame (section 4)"),
@@ -151,14 +180,20 @@ CATALOGUE: dict[str, Parameter] = {p.name: p for p in (
     Parameter("deployment.acceleration", 0.1, "m/s2", "Ramp acceleration of the deployment (Fig. 5)"),
     Parameter("deployment.speed", 0.2, "m/s", "Cruise deployment speed (Fig. 5)"),
     Parameter("deployment.final_length", 7.5, "m", "Boom length after deployment (section 4)"),
-    Parameter("hub.mass", 500.0, "kg", "Hub mass (section 4)"),
+    Parameter("hub.mass", 500.0, "kg", "Hub mass (section 4), at least 1 kg: the hub carries the boom (0.7 kg "
+              "deployed) and the 1.5 kg tip mass; a free hub much lighter than them has rigid modes so fast that the "
+              "structural steps collapse (0.01 kg exhausts the work budget of the first step)", minimum=1.0),
     Parameter("hub.radius", 1.5, "m", "Hub radius (section 4)"),
     Parameter("hub.height", 2.0, "m", "Hub height (section 4)"),
     Parameter("hub.spin_rate_rpm", 0.0, "rpm", "Initial spin rate of the hub about its axis (Figs. 6-9: 0 or 3)"),
     Parameter("hub.spin_start", "rigid", "-", "Spinning start: rigid (the unstretched boom released at the spin, the "
               "paper's) or steady (the centrifugally stretched equilibrium; needs boom.initial_tip_deflection = 0)",
               choices=("rigid", "steady")),
-    Parameter("heating.solar_flux", 1350.0, "W/m2", "Solar heat flux S0 (Table 1)"),
+    Parameter("heating.solar_flux", 1350.0, "W/m2", "Solar heat flux S0 (Table 1), 0 to 1e5 W/m2: 73 times the flux "
+              "at 1 au, above Mercury's perihelion (14.5 kW/m2); at 1e5 the Table 1 tube's radiative equilibrium, "
+              "(alpha_s S0 / (pi eps sigma))^(1/4), is 1212 K (413 K at 1350), past which the constant-property "
+              "model means nothing",
+              minimum=0.0, maximum=1.0e5),
     Parameter("heating.incidence_deg", 0.0, "deg",
               "Signed solar incidence angle beta from the -z axis (Figs. 7, 10: 0 or 80)"),
     Parameter("heating.sun_on_time", 0.0, "s", "Time at which the sunlight switches on"),
@@ -230,6 +265,20 @@ def _fmi_entry(method):
     return entry
 
 
+@functools.lru_cache(maxsize=None)
+def _keywords_of(func) -> frozenset:
+    import inspect
+    try:
+        return frozenset(inspect.signature(func).parameters)
+    except (TypeError, ValueError):
+        return frozenset()
+
+
+def _keywords(bound_method) -> frozenset:
+    """Parameter names of a (bound) method, cached per function."""
+    return _keywords_of(getattr(bound_method, "__func__", bound_method))
+
+
 class BoomFmuBase(Fmi2Slave):
     """Co-simulation slave around one boomsim kernel. Subclasses fill in the tables and the two hooks."""
 
@@ -248,12 +297,16 @@ class BoomFmuBase(Fmi2Slave):
         self.modelName = self.MODEL_NAME
         self.build_info = read_build_info(self.resources)
         n = elements if elements is not None else self.build_info.get("elements", DEFAULT_ELEMENTS)
-        if isinstance(n, bool) or int(n) != n or n < 1:
-            raise ValueError(f"boom.elements must be an integer >= 1, got {n!r}")
+        if isinstance(n, bool) or int(n) != n or n < 1 or n > MAX_ELEMENTS:
+            raise ValueError(f"boom.elements must be an integer from 1 to {MAX_ELEMENTS}, got {n!r}")
         self.elements = int(n)
         self.model = None
         self.state = None
         self._initialized = False
+        self._fmi_state = INSTANTIATED
+        self._start_time = 0.0                  # fmi2SetupExperiment's startTime: the kernel's t = 0
+        self._work_used = 0                     # step attempts of the running fmi2DoStep (thermal counter)
+        self._work_budget_now = None            # their limit while a do_step runs
         self._built_par: dict | None = None
         self._par = {p.name: (self.elements if p.name == "boom.elements" else p.default) for p in self.PARAMETERS}
         self._inputs: dict[str, np.ndarray] = {}
@@ -322,37 +375,73 @@ class BoomFmuBase(Fmi2Slave):
         self._ensure_model()
         return getattr(self, flat_name)[plan].tolist()
 
+    def _check_vrs(self, call: str, kind: type, vrs, writing: bool) -> None:
+        """Refuse (fmi2Fatal with this message: pythonfmu has no other way) a value reference that does not
+        exist, is of another type, or (``writing``) is an output or a write after fmi2Terminate."""
+        if writing and self._fmi_state == TERMINATED:
+            raise RuntimeError(f"{self.MODEL_NAME} '{self.instance_name}': {call} is not allowed in state "
+                               f"{TERMINATED}")
+        for vr in vrs:
+            var = self.vars.get(vr)
+            if var is None:
+                raise ValueError(f"{self.MODEL_NAME} '{self.instance_name}': {call}: value reference {vr} does "
+                                 f"not exist (this FMU has value references 0 to {len(self.vars) - 1})")
+            if not isinstance(var, kind):
+                raise TypeError(f"{self.MODEL_NAME} '{self.instance_name}': {call}: {var.name} (value reference "
+                                f"{vr}) is a {type(var).__name__} variable, not {kind.__name__}")
+            if writing and (var.causality == Fmi2Causality.output or var.setter is None):
+                raise ValueError(f"{self.MODEL_NAME} '{self.instance_name}': {call}: {var.name} (value reference "
+                                 f"{vr}) is an output and cannot be set")
+
+    def _checked_call(self, call: str, kind: type, method, vrs, *values):
+        self._check_vrs(call, kind, vrs, writing=bool(values))
+        return method(self, vrs, *values)
+
     @_fmi_entry
     def get_real(self, vrs):
         """fmi2GetReal, batched (_batched_get)."""
-        return self._batched_get("real_out", "_real_out", Fmi2Slave.get_real, vrs)
+        return self._batched_get("real_out", "_real_out",
+                                 lambda slf, v: slf._checked_call("fmi2GetReal", Real, Fmi2Slave.get_real, v), vrs)
 
     @_fmi_entry
     def get_integer(self, vrs):
         """fmi2GetInteger, batched like get_real."""
-        return self._batched_get("int_out", "_int_out", Fmi2Slave.get_integer, vrs)
+        return self._batched_get("int_out", "_int_out",
+                                 lambda slf, v: slf._checked_call("fmi2GetInteger", Integer, Fmi2Slave.get_integer,
+                                                                  v), vrs)
 
     @_fmi_entry
     def set_real(self, vrs, values):
         """fmi2SetReal. Inputs only, all finite: one scatter into the flat array; anything else (parameters, a
         non-finite value that must be reported by name): pythonfmu's per-variable path through the setters."""
         plan = self._batch_plan("in", vrs)
-        if plan is not None:
+        if plan is not None and self._fmi_state != TERMINATED:
             vals = np.array(values, dtype=float)
             if vals.shape == plan.shape and np.isfinite(vals).all():
                 self._in_flat[plan] = vals
                 self._touched_flat[plan] = True
                 return
-        Fmi2Slave.set_real(self, vrs, values)
+        self._checked_call("fmi2SetReal", Real, Fmi2Slave.set_real, vrs, values)
 
-    set_integer = _fmi_entry(Fmi2Slave.set_integer)
-    set_boolean = _fmi_entry(Fmi2Slave.set_boolean)
-    set_string = _fmi_entry(Fmi2Slave.set_string)
-    get_boolean = _fmi_entry(Fmi2Slave.get_boolean)
-    get_string = _fmi_entry(Fmi2Slave.get_string)
-    setup_experiment = _fmi_entry(Fmi2Slave.setup_experiment)
-    enter_initialization_mode = _fmi_entry(Fmi2Slave.enter_initialization_mode)
-    terminate = _fmi_entry(Fmi2Slave.terminate)
+    @_fmi_entry
+    def set_integer(self, vrs, values):
+        self._checked_call("fmi2SetInteger", Integer, Fmi2Slave.set_integer, vrs, values)
+
+    @_fmi_entry
+    def set_boolean(self, vrs, values):
+        self._checked_call("fmi2SetBoolean", Boolean, Fmi2Slave.set_boolean, vrs, values)
+
+    @_fmi_entry
+    def set_string(self, vrs, values):
+        self._checked_call("fmi2SetString", String, Fmi2Slave.set_string, vrs, values)
+
+    @_fmi_entry
+    def get_boolean(self, vrs):
+        return self._checked_call("fmi2GetBoolean", Boolean, Fmi2Slave.get_boolean, vrs)
+
+    @_fmi_entry
+    def get_string(self, vrs):
+        return self._checked_call("fmi2GetString", String, Fmi2Slave.get_string, vrs)
 
     # ------------------------------------------------------------------ registration
     def _register_parameter(self, p: Parameter):
@@ -445,6 +534,13 @@ class BoomFmuBase(Fmi2Slave):
             value = str(value)
             if p.choices and value not in p.choices:
                 raise ValueError(f"{p.name} must be one of {', '.join(map(repr, p.choices))}, got {value!r}")
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if (p.minimum is not None and value < p.minimum) or (p.maximum is not None and value > p.maximum):
+                unit = f" {p.unit}" if p.unit not in ("", "-") else ""
+                rule = " and ".join(x for x in ("" if p.minimum is None else f">= {p.minimum:g}{unit}",
+                                                "" if p.maximum is None else f"<= {p.maximum:g}{unit}") if x)
+                raise ValueError(f"{p.name} must be {rule}, got {value!r} (outside that range it is physically "
+                                 f"meaningless or too costly; see its description)")
         self._par[p.name] = value
 
     def _set_input(self, name: str, idx: tuple, vname: str, value):
@@ -470,7 +566,7 @@ class BoomFmuBase(Fmi2Slave):
         if self.model is not None and (self._initialized or self._built_par == self._par):
             return
         try:
-            model = self._make_model(dict(self._par))
+            model = self._guard_model(self._make_model(dict(self._par)))
             state = model.initial_state()
         except ValueError as err:
             raise ValueError(f"{self.MODEL_NAME} '{self.instance_name}': {err}") from err
@@ -493,30 +589,113 @@ class BoomFmuBase(Fmi2Slave):
                                  f"expected {target.shape}")
             target[...] = value     # in place (a view of the flat array); integer outputs truncate like astype(int)
 
+    def _require_state(self, call: str, *allowed: str):
+        """Raise (pythonfmu: fmi2Fatal, with this message) unless the instance is in one of ``allowed``."""
+        if self._fmi_state not in allowed:
+            raise RuntimeError(f"{self.MODEL_NAME} '{self.instance_name}': {call} is not allowed in state "
+                               f"{self._fmi_state} (allowed in: {', '.join(allowed)})")
+
+    @_fmi_entry
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._require_state("fmi2SetupExperiment", INSTANTIATED)
+        start = float(start_time)
+        if not math.isfinite(start):
+            raise ValueError(f"fmi2SetupExperiment: startTime must be a finite number, got {start_time!r}")
+        if stop_time is not None and not float(stop_time) >= start:
+            raise ValueError(f"fmi2SetupExperiment: stopTime = {stop_time!r} s is before startTime = {start!r} s")
+        self._start_time = start
+
+    @_fmi_entry
+    def enter_initialization_mode(self):
+        self._require_state("fmi2EnterInitializationMode", INSTANTIATED)
+        self._fmi_state = INITIALIZATION_MODE
+
     @_fmi_entry
     def exit_initialization_mode(self):
+        self._require_state("fmi2ExitInitializationMode", INITIALIZATION_MODE)
         self._ensure_model()
         self._initialized = True
+        self._fmi_state = SLAVE_INITIALIZED
+
+    @_fmi_entry
+    def terminate(self):
+        self._require_state("fmi2Terminate", SLAVE_INITIALIZED)
+        self._fmi_state = TERMINATED
+
+    def _refuse(self, message: str) -> bool:
+        """Log ``message`` at error level and return False: fmi2Discard, the state unchanged."""
+        self.log(f"{self.MODEL_NAME} '{self.instance_name}': {message}", Fmi2Status.error)
+        return False
+
+    def _work_budget(self, step_size: float) -> tuple[str, float, int, int] | None:
+        """(step parameter, its value h, steps needed at least = ceil(H / h), step attempts allowed) for one
+        fmi2DoStep of H = ``step_size``; None if the parameter table names no step length (the kernel's advance
+        is then a fixed amount of work: the quasi-steady and prescribed thermal models)."""
+        for key in ("solver.time_step", "solver.thermal_max_step"):
+            if key in self._par:
+                h = float(self._par[key])
+                needed = math.ceil(step_size / h) if math.isfinite(h) and h > 0 else 1
+                return key, h, needed, min(MAX_WORK_PER_DO_STEP, WORK_FLOOR + WORK_PER_STEP * needed)
+        return None
+
+    def _advance(self, t_end: float, inputs, budget: int | None):
+        """The kernel's advance within ``budget`` step attempts (hook; the structural kernel takes
+        max_attempts, the thermal kernel is counted through ``_guard_model``)."""
+        if budget is not None and "max_attempts" in _keywords(self.model.advance):
+            return self.model.advance(self.state, t_end, inputs, max_attempts=budget)
+        self._work_used, self._work_budget_now = 0, budget
+        try:
+            return self.model.advance(self.state, t_end, inputs)
+        finally:
+            self._work_budget_now = None
+
+    def _guard_model(self, model):
+        """Hook: wrap a kernel whose advance takes no budget so that it counts its work (see ThermalFmuBase)."""
+        return model
+
+    def _count_work(self):
+        """One step attempt of the running fmi2DoStep; raises WorkBudgetError past its budget."""
+        self._work_used += 1
+        if self._work_budget_now is not None and self._work_used > self._work_budget_now:
+            raise WorkBudgetError(f"stopped after {self._work_budget_now} sub-step attempts, the work budget of "
+                                  f"one fmi2DoStep")
 
     @_fmi_entry
     def do_step(self, current_time: float, step_size: float) -> bool:
+        call = f"fmi2DoStep(currentCommunicationPoint = {current_time!r} s, communicationStepSize = {step_size!r} s)"
+        if self._fmi_state != SLAVE_INITIALIZED:
+            return self._refuse(f"{call} is not allowed in state {self._fmi_state} (allowed in: "
+                                f"{SLAVE_INITIALIZED}, after fmi2ExitInitializationMode)")
         if not (math.isfinite(step_size) and step_size > 0.0):
-            raise ValueError(f"communicationStepSize must be a finite number > 0 s, got {step_size!r}")
-        self._ensure_model()
-        self._initialized = True
-        t_end = current_time + step_size
+            return self._refuse(f"{call}: communicationStepSize must be a finite number > 0 s")
+        if not math.isfinite(current_time):
+            return self._refuse(f"{call}: currentCommunicationPoint must be a finite number")
+        t_kernel = current_time - self._start_time        # the kernel starts at t = 0 at the experiment's start
+        t_end = t_kernel + step_size
         if self.kernel_time is not None:
             t_state = float(self.kernel_time(self.state))
-            if abs(t_state - current_time) > TIME_TOL * max(1.0, abs(current_time)):
-                raise ValueError(f"currentCommunicationPoint = {current_time!r} s, but the FMU state is at "
-                                 f"t = {t_state!r} s (restore the matching FMU state first)")
+            if abs(t_state - t_kernel) > TIME_TOL * max(1.0, abs(current_time)):
+                return self._refuse(f"{call}: the FMU state is at t = {t_state + self._start_time!r} s (restore "
+                                    f"the matching FMU state first); the state is unchanged")
+        budget = self._work_budget(step_size)
+        if budget is not None and budget[2] > MAX_WORK_PER_DO_STEP:
+            key, h, needed, _ = budget
+            return self._refuse(f"{call} would need at least {needed} steps of {key} = {h!r} s, more than the "
+                                f"{MAX_WORK_PER_DO_STEP} one fmi2DoStep may take: use a shorter communication "
+                                f"step; the state stays at t = {current_time:.9g} s")
         kernel_inputs = self._kernel_inputs({name: np.array(self._effective_input(name)) for name in self._inputs})
         try:
-            state = self.model.advance(self.state, t_end, kernel_inputs)
-        except self.SOLVER_ERRORS as err:
-            self.log(f"{self.MODEL_NAME} '{self.instance_name}': the step from t = {current_time:.9g} s to "
-                     f"{t_end:.9g} s failed; the state stays at t = {current_time:.9g} s. {err}", Fmi2Status.error)
-            return False
+            state = self._advance(t_end, kernel_inputs, budget[3] if budget is not None else None)
+        except self.SOLVER_ERRORS + (WorkBudgetError,) as err:
+            why = ""
+            if isinstance(err, WorkBudgetError) or "budget" in type(err).__name__.lower():
+                why = (f" Work budget: {budget[3]} step attempts for this step ({WORK_FLOOR} + {WORK_PER_STEP} "
+                       f"per {budget[0]} = {budget[1]!r} s); a value that makes the steps collapse (a tiny hub "
+                       f"mass, a huge heat flux) or a communication step too long for it.") if budget else ""
+            text = str(err).rstrip()
+            return self._refuse(f"the step from t = {current_time:.9g} s to {current_time + step_size:.9g} s "
+                                f"failed; the state stays at t = {current_time:.9g} s. {text}"
+                                f"{'' if text.endswith('.') else '.'}{why}")
         self.state = state
         self._refresh_outputs()
         return True
@@ -542,6 +721,8 @@ class BoomFmuBase(Fmi2Slave):
             "touched": {k: v.copy() for k, v in self._touched.items()},
             "initialized": self._initialized,
             "kernel": copy.deepcopy(self.state) if self._initialized else None,
+            "start_time": self._start_time,
+            "fmi_state": self._fmi_state,
         }
 
     @_fmi_entry
@@ -555,6 +736,8 @@ class BoomFmuBase(Fmi2Slave):
                              f"not to {self.MODEL_NAME} with {self.elements}")
         self._reset_solver_caches()
         self._par = dict(state["parameters"])
+        self._start_time = float(state.get("start_time", 0.0))
+        self._fmi_state = state.get("fmi_state", SLAVE_INITIALIZED if state["initialized"] else INSTANTIATED)
         for k in self._inputs:     # in place: the arrays are views of the flat storage
             self._inputs[k][...] = state["inputs"][k]
             self._touched[k][...] = state["touched"][k]
@@ -702,6 +885,17 @@ class ThermalFmuBase(BoomFmuBase):
     @staticmethod
     def kernel_time(state):
         return state.t
+
+    def _guard_model(self, model):
+        # TubeHeat.advance takes no budget: count its sub-step attempts (accepted and rejected, each one call of
+        # _substep) for this instance, so that do_step can stop it (WorkBudgetError, the state not advanced).
+        substep = getattr(model, "_substep", None)
+        if substep is not None:
+            def counted(*args, **kwargs):
+                self._count_work()
+                return substep(*args, **kwargs)
+            model._substep = counted
+        return model
 
     def _kernel_outputs(self):
         # The published fields only: the powers and energy of TubeHeat.outputs are not FMU outputs.

@@ -173,6 +173,10 @@ def cmd_plot(args) -> int:
     for d in args.dirs:
         if not (Path(d) / "results.csv").is_file():
             raise InputError(f"{d}: no results.csv (run a scene with --out {d} first)")
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise InputError("boomsim plot needs matplotlib: pip install matplotlib") from None
     paths = plot.plot_runs(args.dirs, args.out, nodes=args.nodes)
     for p in paths:
         print(p)
@@ -273,6 +277,8 @@ def main(argv=None) -> int:
         where = ""
         if exc.results is not None and exc.results.out_dir is not None:
             where = f"; results up to then kept in {exc.results.out_dir}"
+            if exc.results.info.get("previous_results_kept"):
+                where += " (the earlier completed run: results.previous.csv, run.previous.json)"
         sys.stderr.write(f"{PROG}: {' '.join(str(exc).split())}{where}\n")
         return 1
     except KeyboardInterrupt:

@@ -298,6 +298,7 @@ def add_subcommand(sub) -> None:
     e.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a scene value (repeatable)")
     e.add_argument("--out", metavar="DIR", help="output folder (default: export/<scene name>)")
+    e.add_argument("--force", action="store_true", help="write into DIR even if it holds files (they are replaced)")
     e.set_defaults(func=cmd_export)
 
 
@@ -307,6 +308,11 @@ def cmd_export(args) -> int:
     from .scene import load_scene
     scene = load_scene(_scene_path(args.scene), args.overrides)
     out = Path(args.out) if args.out else Path("export") / scene.name
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: is a file, not a folder")
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        raise InputError(f"--out {out}: the folder is not empty (an earlier export?); choose another folder, "
+                         f"or add --force to replace its files")
     done = export(scene, out)
     print(f"{done.ssp}  (SSP 1.0, validated; {len(done.connections)} connections)")
     print(f"{done.osp}  (OSP libcosim; {', '.join(p.name for p in done.fmus.values())} beside it)")

@@ -75,6 +75,14 @@ def load_build_module():
     return module
 
 
+def _cache_error(root: Path, exc: OSError) -> InputError:
+    """One line naming the cache folder that cannot be written (exit 2)."""
+    where = "BOOMSIM_CACHE" if os.environ.get("BOOMSIM_CACHE") else "the FMU cache"
+    return InputError(f"{where} {root}: cannot write there ({exc.strerror or exc}"
+                      f"{': ' + str(exc.filename) if getattr(exc, 'filename', None) else ''}); "
+                      f"set BOOMSIM_CACHE to a writable folder")
+
+
 def built_fmus(names, elements: int, root: Path | None = None) -> dict[str, Path]:
     """Paths of the named project FMUs for ``elements`` beam elements, building the missing ones.
 
@@ -101,8 +109,12 @@ def built_fmus(names, elements: int, root: Path | None = None) -> dict[str, Path
     folder = root / "fmus" / str(build.source_hash())[:HASH_PREFIX] / f"n{int(elements)}"
     missing = [n for n in names if not (folder / f"{n}.fmu").is_file()]
     if missing:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(prefix=".build-", dir=root) as tmp:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp_dir = tempfile.TemporaryDirectory(prefix=".build-", dir=root)
+        except OSError as exc:
+            raise _cache_error(root, exc) from None
+        with tmp_dir as tmp:
             try:
                 made = build.build_all(elements=int(elements), out_dir=Path(tmp), only=missing)
             except Exception as exc:
@@ -134,8 +146,9 @@ def _share_libraries(folder: Path, store: Path) -> None:
     for lib in sorted((folder / "binaries").rglob("*")):
         if not (lib.is_file() and lib.suffix in LIBRARY_SUFFIXES):
             continue
-        shared = store / f"{file_digest(lib)}{lib.suffix}"
-        if not shared.is_file():
+        digest = file_digest(lib)
+        shared = store / f"{digest}{lib.suffix}"
+        if not shared.is_file() or file_digest(shared) != digest:     # missing, or damaged since: replace it
             store.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=".lib-", dir=store)
             os.close(fd)
@@ -149,12 +162,64 @@ def _share_libraries(folder: Path, store: Path) -> None:
             pass
 
 
+def _intact(folder: Path, fmu: Path) -> bool:
+    """Every file of the FMU's zip is in the unpacked folder with its size and CRC-32 (a damaged or half-deleted
+    cache entry fails this: it is then unpacked again)."""
+    import zlib
+    with zipfile.ZipFile(fmu) as z:
+        for info in z.infolist():
+            if info.is_dir():
+                continue
+            path = folder / info.filename
+            try:
+                if path.stat().st_size != info.file_size:
+                    return False
+                crc = 0
+                with open(path, "rb") as f:
+                    for chunk in iter(lambda: f.read(HASH_CHUNK), b""):
+                        crc = zlib.crc32(chunk, crc)
+            except OSError:
+                return False
+            if crc != info.CRC:
+                return False
+    return True
+
+
 def unpacked(fmu: Path, root: Path | None = None) -> Path:
-    """Folder holding the unzipped FMU (content-addressed; unpacked once, atomically)."""
+    """Folder holding the unzipped FMU (content-addressed; unpacked once, atomically; a damaged entry is moved
+    aside and unpacked again).
+
+    Raises
+    ------
+    InputError
+        The cache cannot be written (naming it), or the FMU is not a readable zip (naming the file).
+    """
     root = Path(root) if root is not None else cache_root()
+    try:
+        return _unpacked(Path(fmu), root)
+    except zipfile.BadZipFile as exc:
+        raise InputError(f"{fmu}: not a readable FMU (zip) file ({exc})") from None
+    except OSError as exc:
+        if not Path(fmu).is_file():
+            raise InputError(f"{fmu}: cannot read ({exc.strerror or exc})") from None
+        raise _cache_error(root, exc) from None
+
+
+def _unpacked(fmu: Path, root: Path) -> Path:
     target = root / "unpacked" / file_digest(fmu)[:32]
     if target.is_dir():
-        return target
+        if _intact(target, fmu):
+            return target
+        # damaged (a file deleted, truncated or edited): move it aside in one rename, so that no reader sees it
+        # half deleted, remove it (a process that loaded it keeps its open files), and unpack again.
+        aside = Path(tempfile.mkdtemp(prefix=".damaged-", dir=target.parent))
+        try:
+            os.rename(target, aside / "entry")
+        except OSError:
+            pass                            # a concurrent run moved it first
+        shutil.rmtree(aside, ignore_errors=True)
+        if target.is_dir() and _intact(target, fmu):
+            return target                   # a concurrent run unpacked it again meanwhile
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".unpack-", dir=target.parent))
     try:

@@ -58,7 +58,7 @@ import numpy as np
 
 from . import fmu_cache
 from .errors import InputError, InterfaceError, SimulationError
-from .results import Recorder, Results, write_json
+from .results import OutputError, Recorder, Results, RunFolder, write_json
 from .scene import Scene
 
 STRUCTURAL, THERMAL = "structural", "thermal"
@@ -186,10 +186,31 @@ class Participant:
                              f"(fmiVersion {self.md.fmiVersion})")
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.label = f"{role} FMU {self.path.name}"
+        self._check_python_slave()
         self.log: deque = deque(maxlen=LOG_KEEP)
         self.fmu = None
+        self.initialized = False             # fmi2ExitInitializationMode returned OK (fmi2Terminate allowed)
         self.last_status = 0                 # worst fmi2Status returned by a failed call (3 error, 4 fatal)
         self.digest = fmu_cache.file_digest(self.path)
+
+    def _check_python_slave(self) -> None:
+        """A pythonfmu FMU (``resources/slavemodule.txt``) must ship the slave module it names.
+
+        Without it, pythonfmu 0.7.0's fmi2Instantiate crashes the process (segmentation fault, measured) instead
+        of returning NULL, so this is checked on the file before any FMI call.
+        """
+        import zipfile
+        try:
+            with zipfile.ZipFile(self.path) as z:
+                names = set(z.namelist())
+                if "resources/slavemodule.txt" not in names:
+                    return
+                module = z.read("resources/slavemodule.txt").decode("utf-8", "replace").strip()
+        except (OSError, zipfile.BadZipFile, KeyError):
+            return
+        if not module or not ({f"resources/{module}.py", f"resources/{module}/__init__.py"} & names):
+            raise InputError(f"{self.key}: '{self.path}' is damaged: its Python slave module '{module}' "
+                             f"(resources/{module}.py) is missing; rebuild the FMU")
 
     # -- interface checks -----------------------------------------------------------------------
     def require(self, name: str, causality: str, purpose: str):
@@ -219,11 +240,12 @@ class Participant:
         unzipdir = fmu_cache.unpacked(self.path, cache)
         self.instance_name = f"{self.role}-{next(_INSTANCE_IDS)}"
         _LOG_SINKS[self.instance_name] = self.log
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(unzipdir),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=self.instance_name)
-        self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
-        _LIBRARIES.setdefault(self.fmu.dll._handle, self.fmu.dll)
+        fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(unzipdir),
+                        modelIdentifier=self.md.coSimulation.modelIdentifier,
+                        instanceName=self.instance_name)
+        _LIBRARIES.setdefault(fmu.dll._handle, fmu.dll)
+        fmu.instantiate(callbacks=_callbacks(), loggingOn=True)   # raises if fmi2Instantiate returned NULL
+        self.fmu = fmu                      # only a real instance: no FMI call ever gets a NULL component
 
     def apply(self, values: dict) -> None:
         """Set start values (already converted to the declared types), grouped by type."""
@@ -263,7 +285,7 @@ class Participant:
           a pythonfmu 0.7.0 bug: after a Python exception in a callback, its handler has already
           DECREF'd the slave object, and fmi2FreeInstance DECREFs it again (heap corruption that
           segfaults at a later garbage collection).
-        - fmi2Error: fmi2FreeInstance only (no fmi2Terminate).
+        - fmi2Error, or never initialised: fmi2FreeInstance only (fmi2Terminate is not allowed there).
         - otherwise: fmi2Terminate, then fmi2FreeInstance.
         The shared library is never unloaded (fmpy's freeInstance() would dlclose it and run the
         library's destructors, see `_release_pythonfmu_state`).
@@ -275,7 +297,7 @@ class Participant:
             _LEAKED.append(fmu)
             return
         calls = [lambda: fmu.fmi2FreeInstance(fmu.component)]
-        if self.last_status < 3:
+        if self.last_status < 3 and self.initialized:
             calls.insert(0, fmu.terminate)
         for call in calls:
             try:
@@ -460,6 +482,38 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
+def _schedule(end_time: float, h: float):
+    """(n whole steps, t(i), whether a clipped last step follows): the arithmetic of `_steps`, without a list."""
+    n = int(math.floor(end_time / h + 1e-9))
+    h_ns = round(h * 1e9)
+    if h_ns > 0 and h_ns / 1e9 == h:
+        def time_of(i):
+            return (i * h_ns) / 1e9
+    else:
+        def time_of(i):
+            return i * h
+    return n, time_of, end_time - time_of(n) > 1e-9 * end_time
+
+
+def _step_count(end_time: float, h: float) -> int:
+    """Number of communication steps of `_steps` (without building it)."""
+    n, _, tail = _schedule(end_time, h)
+    return n + int(tail)
+
+
+def _iter_steps(end_time: float, h: float):
+    """Yield (t_n, H_n, t_{n+1}) of `_steps` one at a time (the last t_{n+1} is end_time): the run streams its
+    schedule, so its memory does not grow with the number of steps."""
+    n, time_of, tail = _schedule(end_time, h)
+    t = time_of(0)
+    for i in range(n):
+        t1 = time_of(i + 1)
+        yield t, t1 - t, (end_time if i == n - 1 and not tail else t1)
+        t = t1
+    if tail:
+        yield t, end_time - t, end_time
+
+
 def _steps(end_time: float, h: float) -> list[tuple[float, float]]:
     """Communication intervals (t_n, H_n), the last one clipped; no accumulated round-off.
 
@@ -473,16 +527,7 @@ def _steps(end_time: float, h: float) -> list[tuple[float, float]]:
     (``to_double_duration(d, t)`` is defined so that t + d is preserved): e.g. H_3 = 0.009999999999999998 for
     H = 0.01.  Passing H itself made the two hosts' results differ by ~1e-13 K from step 3 on.
     """
-    n = int(math.floor(end_time / h + 1e-9))
-    h_ns = round(h * 1e9)
-    if h_ns > 0 and h_ns / 1e9 == h:
-        times = [(i * h_ns) / 1e9 for i in range(n + 1)]
-    else:
-        times = [i * h for i in range(n + 1)]
-    steps = [(times[i], times[i + 1] - times[i]) for i in range(n)]
-    if end_time - times[n] > 1e-9 * end_time:
-        steps.append((times[n], end_time - times[n]))
-    return steps
+    return [(t, dt) for t, dt, _ in _iter_steps(end_time, h)]
 
 
 def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None,
@@ -535,9 +580,11 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
     heated = THERMAL in parts
     if heated:
         columns += ["coupling_residual", "coupling_residual_rz", "coupling_iterations"]
-    steps = _steps(end_time, H)
+    n_steps = _step_count(end_time, H)
     stride = max(1, round(scene["run.output_step"] / H)) if scene["run.output_step"] > 0 else 1
-    n_rows = 1 + sum(1 for i in range(len(steps)) if (i + 1) % stride == 0 or i == len(steps) - 1)
+    folder = RunFolder(out) if out is not None else None
+    if folder is not None:
+        folder.check()                      # a file or an impossible place: refused before any FMU starts
 
     info = {
         "status": "running", "error": None, "started": _now(), "finished": None,
@@ -550,16 +597,14 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                      "max_iterations": scene["run.coupling_max_iterations"], "iterations_total": 0,
                      "iterations_max": 0, "nonconverged_steps": 0, "residual_max": 0.0,
                      "residual_rz_max": 0.0},
-        "steps": {"planned": len(steps), "done": 0, "communication_step": H, "time_reached": 0.0,
+        "steps": {"planned": n_steps, "done": 0, "communication_step": H, "time_reached": 0.0,
                   "output_stride": stride},
         "newton": None, "constraint_residual_max": None,
         "wall_time": {}, "warnings": [], "fmu_log": {},
         "host": {"python": platform.python_version(), "platform": platform.platform()},
     }
-    recorder = Recorder(columns, n_rows, out) if out is not None else Recorder(columns, n_rows)
-    json_path = out / "run.json" if out is not None else None
-    if json_path is not None:
-        write_json(json_path, info)
+    recorder = None                        # created once the FMUs are initialised (`open_output`)
+    json_path = None
 
     # Timers [s]: per-FMU do_step and state save/restore; the rest of the loop is master overhead.
     t_step = {r: 0.0 for r in parts}
@@ -591,10 +636,48 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
         if cres_idx is not None:
             info["constraint_residual_max"] = cres_max[0]
         info["fmu_log"] = {r: p.messages(1)[-20:] for r, p in parts.items()}
+        if recorder is None:               # failed before the output was opened: nothing was written
+            return Results(columns, np.empty((0, len(columns))), info, None)
         recorder.close()
-        if json_path is not None:
-            write_json(json_path, info)
+        try:
+            if json_path is not None:
+                write_json(json_path, info)
+        except OSError as exc:
+            raise OutputError(f"{json_path}: cannot write ({exc.strerror or exc})") from None
+        finally:
+            if folder is not None:
+                folder.close()
         return recorder.results(info, out)
+
+    def end(status: str, error):
+        """`finish` on a failure path: never masks the error being handled; closes the FMUs and the folder."""
+        try:
+            return finish(status, error)
+        except OutputError:
+            return None
+        finally:
+            _close(parts)
+            if folder is not None:
+                folder.close()
+
+    def open_output():
+        """After both FMUs are initialised: lock the folder, keep earlier results, start the files."""
+        nonlocal recorder, json_path
+        if folder is None:
+            recorder = Recorder(columns)
+            return
+        folder.open()
+        try:
+            recorder = Recorder(columns, out)
+            json_path = out / "run.json"
+            info["previous_results_kept"] = folder.kept_previous
+            write_json(json_path, info)
+        except OSError as exc:
+            folder.close()
+            raise OutputError(f"{out / 'run.json'}: cannot write ({exc.strerror or exc})") from None
+        except BaseException:
+            folder.close()
+            raise
 
     cres_idx = None
     try:
@@ -604,6 +687,8 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
             current["role"] = role
             try:
                 p.instantiate(cache)
+            except InputError:
+                raise
             except Exception as exc:
                 raise InputError(f"{p.label} cannot be instantiated ({exc}): {p.reason()}") from None
             p.fmu.setupExperiment(startTime=0.0, stopTime=end_time)
@@ -612,6 +697,7 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
         s = parts[STRUCTURAL]
         current["role"], current["phase"] = STRUCTURAL, "exitInitializationMode"
         s.fmu.exitInitializationMode()
+        s.initialized = True
 
         def block(p, names, kind="Real"):
             return _Block(p.fmu, [p.vars[n].valueReference for n in names], kind, t_getset, current, p.role)
@@ -643,8 +729,10 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
             t_in.set(y_s[idx_s2t])
             current["role"] = THERMAL
             th.fmu.exitInitializationMode()
+            th.initialized = True
             y_t = get_t()
             s_in.set(y_t[idx_t2s])
+        open_output()                      # the scene and both FMUs are good: only now is --out touched
         clock["setup"] = time.perf_counter() - wall0
 
         row = np.empty(len(columns))       # one CSV row, filled in place: time, structural, thermal, coupling
@@ -681,7 +769,7 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
         perf = time.perf_counter
         t_getset[0] = 0.0                  # count the loop's get/set only
         clock["loop0"] = loop0 = perf()
-        for n, (t, h) in enumerate(steps):
+        for n, (t, h, t_next) in enumerate(_iter_steps(end_time, H)):
             current["time"] = t
             # One communication step: set inputs -> do_step -> get outputs, in the scheme's order.
             if not heated:
@@ -778,10 +866,9 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
                 newton["steps"] += 1
             if cres_idx is not None:
                 cres_max[0] = max(cres_max[0], float(abs(y_s[cres_idx])))
-            t_next = steps[n + 1][0] if n < len(steps) - 1 else end_time
             info["steps"]["done"] = n + 1
             info["steps"]["time_reached"] = t_next
-            if (n + 1) % stride == 0 or n == len(steps) - 1:
+            if (n + 1) % stride == 0 or n == n_steps - 1:
                 record(t_next, extra)
             if progress is not None:
                 progress(t_next, end_time)
@@ -795,38 +882,33 @@ def run(scene: Scene, out_dir: str | os.PathLike | None = None, *, progress=None
         reason = p.reason()
         if clock["setup"] is None:
             # Failure while initialising: the FMU rejected its parameters (kernels raise ValueError
-            # naming the scene key).  That is bad input, not a mid-run failure.
-            finish("failed", {"time": 0.0, "role": p.role, "function": exc.function, "message": reason,
-                              "fmu_log": p.messages(1)[-20:]})
-            _close(parts)
+            # naming the scene key).  That is bad input, not a mid-run failure; --out was not touched.
+            end("failed", {"time": 0.0, "role": p.role, "function": exc.function, "message": reason,
+                           "fmu_log": p.messages(1)[-20:]})
             if reason.startswith("ValueError"):
                 raise InputError(f"{p.label} rejected the scene: {reason.split(': ', 1)[-1]}") from None
             raise SimulationError(f"{p.label} failed to initialise ({exc.function}): {reason}",
                                   time=0.0, role=p.role, fmu_log=p.messages(1)) from None
         if reason.startswith("KeyboardInterrupt"):      # Ctrl-C landed inside the FMU's Python code
-            finish("interrupted", {"time": current["time"], "role": p.role, "message": "interrupted"})
-            _close(parts)
+            end("interrupted", {"time": current["time"], "role": p.role, "message": "interrupted"})
             raise KeyboardInterrupt from None
         msg = f"{p.label} failed at t = {current['time']:.6g} s ({exc.function}): {reason}"
-        res = finish("failed", {"time": current["time"], "role": p.role, "function": exc.function,
-                                "message": reason, "fmu_log": p.messages(1)[-20:]})
-        _close(parts)
+        res = end("failed", {"time": current["time"], "role": p.role, "function": exc.function,
+                             "message": reason, "fmu_log": p.messages(1)[-20:]})
         raise SimulationError(msg, time=current["time"], role=p.role, fmu_log=p.messages(1),
                               results=res) from None
     except KeyboardInterrupt:
-        finish("interrupted", {"time": current["time"], "role": None, "message": "interrupted"})
-        _close(parts)
+        end("interrupted", {"time": current["time"], "role": None, "message": "interrupted"})
         raise
     except BaseException as exc:
-        finish("failed", {"time": current["time"], "role": current["role"],
-                          "message": f"{type(exc).__name__}: {exc}",
-                          "traceback": traceback.format_exc()})
-        _close(parts)
+        end("failed", {"time": current["time"], "role": current["role"],
+                       "message": f"{type(exc).__name__}: {exc}",
+                       "traceback": traceback.format_exc()})
         raise
     _close(parts)
     if coupling["nonconverged_steps"]:
         msg = (f"iterative coupling did not converge to run.coupling_tolerance = {tol} K within "
-               f"run.coupling_max_iterations = {kmax} in {coupling['nonconverged_steps']} of {len(steps)} "
+               f"run.coupling_max_iterations = {kmax} in {coupling['nonconverged_steps']} of {n_steps} "
                f"steps (largest residual {coupling['residual_max']:.3g} K)")
         info["warnings"].append(msg)
         warnings.warn(msg, RuntimeWarning, stacklevel=2)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
 from .results import Results
 
 DPI = 120
@@ -47,6 +48,10 @@ def plot_runs(dirs, out_dir=None, nodes=None) -> list[Path]:
 
     dirs = [Path(d) for d in dirs]
     runs = [(Results.load(d), d) for d in dirs]
+    for r, d in runs:
+        if len(r.time) == 0:
+            raise InputError(f"{d / 'results.csv'}: no complete row to plot (only the header"
+                             f"{': the run was ' + r.status if r.status not in ('unknown', 'completed') else ''})")
     out = Path(out_dir) if out_dir is not None else dirs[0]
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -94,7 +99,6 @@ def plot_runs(dirs, out_dir=None, nodes=None) -> list[Path]:
         plt.close(fig)
         written.append(path)
     if not written:
-        from .errors import InputError
         cols = ", ".join(np.unique([c for r, _ in runs for c in r.columns])[:8])
         raise InputError(f"nothing to plot: no tip_deflection_z, hub_attitude_angle or T0[k] column "
                          f"(have {cols} ...)")

@@ -5,7 +5,8 @@ variable name (``tip_deflection_z``, ``T0[3]``, ``rz[2,3]``; ``role.name`` only 
 the same name), then the master's coupling columns.  Names containing a comma are quoted (RFC 4180),
 numbers are written with 17 significant digits so the file round-trips the in-memory doubles exactly.
 Each row reaches the file as soon as it is complete (one unbuffered write per row), so a killed run keeps
-everything it computed.
+everything it computed, and no row stays in memory (a run's memory does not grow with its length).
+`RunFolder` locks the folder for the run and keeps an earlier completed run as ``results.previous.csv``.
 
 ``run.json`` is rewritten atomically (temporary file + rename) at the start, now and then during the
 run, and at the end, so it is always a complete JSON document.
@@ -22,60 +23,161 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
+
 ROW_FORMAT = "%.17g"  # round-trips float64 exactly
 
 
+class RunFolder:
+    """The ``--out`` folder of one run: checked before the FMUs start, opened (locked) only once they have.
+
+    Order of a run (orchestrator.master.run): `check` (no write: refuses a file, or a folder inside a file, by
+    name), the FMUs are instantiated and initialised, then `open`: create the folder, take an exclusive lock on
+    ``.boomsim-run.lock`` for the length of the run (a second run into the same folder gets InputError naming it,
+    exit 2), and keep the earlier results. If the folder holds the results of a run that completed (or whose
+    run.json is missing or unreadable), they are renamed ``results.previous.csv`` / ``run.previous.json``: so a
+    later run that fails never destroys an earlier good one. Results of a failed or interrupted run are
+    replaced. The lock is released by `close` (or by the process ending); the lock file stays.
+
+    Errors of the file system (unwritable place, full disk) are `InputError` naming the path (exit 2).
+    """
+
+    LOCK = ".boomsim-run.lock"
+    PREVIOUS = {"results.csv": "results.previous.csv", "run.json": "run.previous.json"}
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._lock = None
+        self.kept_previous = False
+
+    def check(self) -> None:
+        """Refuse an --out that cannot be a folder, before anything runs (nothing is written)."""
+        p = self.path
+        if p.exists() and not p.is_dir():
+            raise InputError(f"--out {p}: is a file, not a folder")
+        for parent in p.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise InputError(f"--out {p}: {parent} is a file, not a folder")
+                if not os.access(parent, os.W_OK | os.X_OK):
+                    raise InputError(f"--out {p}: cannot create a folder in {parent} (permission denied)")
+                break
+
+    def open(self) -> None:
+        import fcntl
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path / self.LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise InputError(f"--out {self.path}: cannot write there ({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise InputError(f"--out {self.path}: another boomsim run is writing into this folder (it holds "
+                             f"{self.LOCK}); wait for it to end or choose another --out") from None
+        self._lock = fd
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            self._keep_previous()
+        except OSError as exc:
+            self.close()
+            raise InputError(f"--out {self.path}: cannot write there ({exc.strerror or exc})") from None
+
+    def _keep_previous(self) -> None:
+        csv_path, json_path = self.path / "results.csv", self.path / "run.json"
+        if not csv_path.exists():
+            return
+        try:
+            status = json.loads(json_path.read_text(encoding="utf-8")).get("status")
+        except (OSError, ValueError, AttributeError):
+            status = None                      # unknown: keep it, it may be the only copy of a good run
+        if status not in (None, "completed"):
+            return                             # a failed or interrupted run: the new one replaces it
+        for name, previous in self.PREVIOUS.items():
+            if (self.path / name).exists():
+                os.replace(self.path / name, self.path / previous)
+        self.kept_previous = True
+
+    def close(self) -> None:
+        if self._lock is not None:
+            os.close(self._lock)               # releases the flock
+            self._lock = None
+
+
 class Recorder:
-    """Collects rows in memory (a preallocated array) and appends them to ``results.csv``.
+    """Appends rows to ``results.csv`` as they come; keeps them in memory only without a folder.
 
     Parameters
     ----------
     columns : list of str
         Column names, ``time`` first.
-    max_rows : int
-        Rows to preallocate (the number of output points of the run).
     out_dir : Path or None
-        Folder for ``results.csv``; None keeps the rows in memory only.
+        Folder for ``results.csv`` (opened by `RunFolder`). With a folder no row stays in memory, so the
+        memory of a run does not grow with its length; `results` then reads the file when asked for data.
+        None keeps the rows in memory only (blocks of CHUNK rows).
     """
 
-    def __init__(self, columns, max_rows: int, out_dir: Path | None = None):
+    CHUNK = 4096
+
+    def __init__(self, columns, out_dir: Path | None = None):
         self.columns = list(columns)
-        self.data = np.full((max_rows, len(self.columns)), np.nan)
         self.rows = 0
+        self._blocks: list[np.ndarray] = []
         # bytes %-formatting gives the same digits as str's; the file is written unbuffered, one write per row
         self._fmt = (",".join([ROW_FORMAT] * len(self.columns)) + "\n").encode("ascii")
         self._file = None
+        self.path = None
         if out_dir is not None:
-            out_dir.mkdir(parents=True, exist_ok=True)
-            self._file = open(out_dir / "results.csv", "wb", buffering=0)
-            header = io.StringIO()
-            csv.writer(header, lineterminator="\n").writerow(self.columns)
-            self._write(header.getvalue().encode("utf-8"))
+            self.path = out_dir / "results.csv"
+            try:
+                self._file = open(self.path, "wb", buffering=0)
+                header = io.StringIO()
+                csv.writer(header, lineterminator="\n").writerow(self.columns)
+                self._write(header.getvalue().encode("utf-8"))
+            except OSError as exc:
+                self.close()
+                raise InputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
 
     def _write(self, data: bytes) -> None:
         view = memoryview(data)
-        while view:                        # a raw write may be partial
-            view = view[self._file.write(view):]
+        try:
+            while view:                        # a raw write may be partial
+                view = view[self._file.write(view):]
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot write ({exc.strerror or exc}) after {self.rows} rows") from None
 
     def append(self, row) -> None:
         """Store one row (a sequence of floats in column order) and write it to the CSV."""
-        if self.rows == self.data.shape[0]:
-            self.data = np.vstack([self.data, np.full_like(self.data, np.nan)])
-        stored = self.data[self.rows]
-        stored[:] = row
-        self.rows += 1
         if self._file is not None:
-            self._write(self._fmt % tuple(stored.tolist()))
+            self._write(self._fmt % tuple(np.asarray(row, dtype=float).tolist()))
+        else:
+            k = self.rows % self.CHUNK
+            if k == 0:
+                self._blocks.append(np.full((self.CHUNK, len(self.columns)), np.nan))
+            self._blocks[-1][k] = row
+        self.rows += 1
 
     def close(self) -> None:
-        """Close the CSV file (rows stay available in memory)."""
+        """Close the CSV file."""
         if self._file is not None:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError:
+                pass
             self._file = None
 
     def results(self, info: dict, out_dir: Path | None) -> "Results":
-        """The rows recorded so far as a `Results`."""
-        return Results(self.columns, self.data[: self.rows].copy(), info, out_dir)
+        """The rows recorded so far as a `Results` (read from results.csv when there is one)."""
+        if self.path is not None:
+            return Results(self.columns, None, info, out_dir)
+        data = np.concatenate(self._blocks)[: self.rows] if self._blocks else np.empty((0, len(self.columns)))
+        return Results(self.columns, data, info, out_dir)
+
+
+class OutputError(InputError):
+    """The results could not be written (full disk, file removed): one line naming the file, exit 2."""
 
 
 class Results(Mapping):
@@ -85,12 +187,22 @@ class Results(Mapping):
     ``res.time``).  Load a finished (or killed) run with `Results.load`.
     """
 
-    def __init__(self, columns, data: np.ndarray, info: dict | None = None, out_dir: Path | None = None):
+    def __init__(self, columns, data: np.ndarray | None, info: dict | None = None, out_dir: Path | None = None):
         self.columns = list(columns)
-        self.data = np.asarray(data, dtype=float).reshape(-1, len(self.columns))
+        self._data = None if data is None else np.asarray(data, dtype=float).reshape(-1, len(self.columns))
         self.info = info or {}
         self.out_dir = out_dir
         self._index = {c: i for i, c in enumerate(self.columns)}
+
+    @property
+    def data(self) -> np.ndarray:
+        """The rows (read from ``out_dir/results.csv`` on first use when the run streamed them to disk)."""
+        if self._data is None:
+            header, self._data = read_csv(Path(self.out_dir) / "results.csv")
+            if header != self.columns:
+                raise InputError(f"{Path(self.out_dir) / 'results.csv'}: its columns are not those of this run "
+                                 f"(another run wrote the file)")
+        return self._data
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -129,19 +241,54 @@ class Results(Mapping):
         A last line cut short by a killed run is dropped.
         """
         out_dir = Path(out_dir)
-        with open(out_dir / "results.csv", encoding="utf-8", newline="") as f:
-            text = f.read()
-        lines = text.split("\n")
-        header = next(csv.reader([lines[0]]))
-        body = [ln for ln in lines[1:] if ln]
-        if body and not text.endswith("\n"):
-            body = body[:-1]               # incomplete last row
-        rows = [np.array(ln.split(","), dtype=float) for ln in body if ln.count(",") == len(header) - 1]
-        data = np.array(rows) if rows else np.empty((0, len(header)))
+        header, data = read_csv(out_dir / "results.csv")
         info = {}
         if (out_dir / "run.json").is_file():
-            info = json.loads((out_dir / "run.json").read_text(encoding="utf-8"))
+            try:
+                info = json.loads((out_dir / "run.json").read_text(encoding="utf-8"))
+            except (OSError, ValueError) as exc:
+                raise InputError(f"{out_dir / 'run.json'}: not a readable run record ({exc})") from None
         return cls(header, data, info, out_dir)
+
+
+def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    """Header and rows of a results.csv. A last line cut short by a killed run is dropped.
+
+    Raises
+    ------
+    InputError
+        The file is missing, empty, not text, has no ``time`` column or holds a value that is not a number
+        (named with its line).
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a results file (not UTF-8 text at byte {exc.start})") from None
+    if not text.strip():
+        raise InputError(f"{path}: empty file (no header line); run a scene into this folder first")
+    lines = text.split("\n")
+    header = next(csv.reader([lines[0]]))
+    if not header or header[0] != "time":
+        raise InputError(f"{path}: not a boomsim results file (its first column is {header[0]!r}, not 'time')")
+    body = [ln for ln in lines[1:] if ln]
+    if body and not text.endswith("\n"):
+        body = body[:-1]               # incomplete last row
+    rows = []
+    for k, ln in enumerate(body, start=2):
+        if ln.count(",") != len(header) - 1:
+            continue                   # a row cut short by a crash or a full disk (never a complete row)
+        try:
+            rows.append(np.array(ln.split(","), dtype=float))
+        except ValueError:
+            raise InputError(f"{path}, line {k}: not a row of numbers ({ln[:40]!r})") from None
+    data = np.array(rows) if rows else np.empty((0, len(header)))
+    return header, data
 
 
 def _json_default(obj):

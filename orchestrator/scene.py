@@ -38,6 +38,14 @@ SECTION_SHAPES = ("tube", "rectangle")
 ROOT_JOINTS = ("paper", "clamped-section")
 BENDING_STRAINS = ("continuum", "centreline")
 
+# Limits that keep every accepted scene at a bounded cost (exit 2 naming the key instead of a run that never ends).
+MAX_ELEMENTS = 200              # = fmus.fmu_support.MAX_ELEMENTS (the FMU refuses more; 1000 cost 41 s per 0.04 s)
+MAX_STEPS = 10_000_000          # communication steps per run: 1e5 s at 0.01 s; results stream, memory stays flat
+MAX_WORK_PER_DO_STEP = 100_000  # = fmus.fmu_support.MAX_WORK_PER_DO_STEP: structural steps of solver.time_step
+                                # (and thermal sub-steps of solver.thermal_max_step) one communication step may need
+HUB_MASS_MIN = 1.0              # kg; = the FMU catalogue's minimum of hub.mass (why: its description)
+SOLAR_FLUX_MAX = 1.0e5          # W/m2; = the FMU catalogue's maximum of heating.solar_flux (why: its description)
+
 # Relative slack when checking that run.output_step is a whole number of communication steps:
 # both come from decimal TOML literals, so their ratio is integral up to rounding of the last bit.
 STEP_RATIO_RTOL = 1e-9
@@ -110,7 +118,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "solar heating: off | coupled | one-way | prescribed"),
     },
     "boom": {
-        "elements": _K(int, 10, lambda v: v >= 1, ">= 1", "", "number of beam elements n (selects the FMU build)"),
+        "elements": _K(int, 10, lambda v: 1 <= v <= MAX_ELEMENTS, f"in [1, {MAX_ELEMENTS}]", "",
+                       "number of beam elements n (selects the FMU build); at most 200: the cost grows faster "
+                       "than n (one 0.04 s step of the default scene: ~1 s at 200, 41 s at 1000 elements)"),
         "initial_length": _K(float, 0.1, _pos, "> 0", "m", "boom length at t = 0"),
         "tip_mass": _K(float, 1.5, _nonneg, ">= 0", "kg", "tip mass"),
         "initial_tip_deflection": _K(float, 0.001, _finite, "finite", "m", "initial tip z-deflection"),
@@ -144,7 +154,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "final_length": _K(float, 7.5, _pos, "> 0", "m", "length at which deployment stops"),
     },
     "hub": {
-        "mass": _K(float, 500.0, _pos, "> 0", "kg", "hub mass"),
+        "mass": _K(float, 500.0, lambda v: math.isfinite(v) and v >= HUB_MASS_MIN, f">= {HUB_MASS_MIN:g}", "kg",
+                   "hub mass; at least 1 kg: it carries the boom (0.73 kg deployed) and the 1.5 kg tip mass, and "
+                   "a free hub much lighter has rigid modes so fast that the structural steps collapse"),
         "radius": _K(float, 1.5, _nonneg, ">= 0", "m", "hub radius (boom root on its surface)"),
         "height": _K(float, 2.0, _pos, "> 0", "m", "hub height L-bar"),
         "spin_rate_rpm": _K(float, 0.0, _finite, "finite", "rpm",
@@ -154,7 +166,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "steady (the centrifugally stretched equilibrium; needs boom.initial_tip_deflection = 0)"),
     },
     "heating": {
-        "solar_flux": _K(float, 1350.0, _nonneg, ">= 0", "W/m2", "solar flux S0"),
+        "solar_flux": _K(float, 1350.0, _between(0.0, SOLAR_FLUX_MAX), f"in [0, {SOLAR_FLUX_MAX:g}]", "W/m2",
+                         "solar flux S0; at most 1e5 (73 x 1 au, above Mercury's perihelion): the tube's radiative "
+                         "equilibrium is then 1212 K, beyond which the constant-property model means nothing"),
         "incidence_deg": _K(float, 0.0, _between(-180.0, 180.0), "in [-180, 180]", "deg",
                             "signed solar incidence beta from the -z axis (section 4: 0 or 80)"),
         "initial_temperature": _K(float, 290.0, _pos, "> 0", "K", "initial boom temperature"),
@@ -464,6 +478,19 @@ def _validated(name: str, values: dict[str, Any], explicit: frozenset, source: s
     for key, value in values.items():
         _check_value(key, value)
     v = values
+    steps = v["run.end_time"] / v["run.communication_step"]
+    if not steps <= MAX_STEPS * (1.0 + STEP_RATIO_RTOL):
+        raise SceneError(f"run.end_time / run.communication_step = {v['run.end_time']!r} s / "
+                         f"{v['run.communication_step']!r} s is {steps:.3g} communication steps, more than the "
+                         f"{MAX_STEPS} a run may take: lengthen run.communication_step or shorten run.end_time")
+    per_step = [("solver.time_step", v["solver.time_step"])]
+    if v["effects.heating"] in ("coupled", "one-way") and math.isfinite(v["solver.thermal_max_step"]):
+        per_step.append(("solver.thermal_max_step", v["solver.thermal_max_step"]))
+    for key, h in per_step:
+        if v["run.communication_step"] / h > MAX_WORK_PER_DO_STEP:
+            raise SceneError(f"run.communication_step = {v['run.communication_step']!r} s needs more than "
+                             f"{MAX_WORK_PER_DO_STEP} steps of {key} = {h!r} s in one communication step (the "
+                             f"FMUs' work budget): shorten run.communication_step or lengthen {key}")
     if v["run.communication_step"] > v["run.end_time"]:
         raise SceneError(f"run.communication_step must be <= run.end_time = {v['run.end_time']} s, "
                          f"got {v['run.communication_step']!r}")
@@ -516,9 +543,16 @@ def load_scene(path: str | os.PathLike, overrides: Iterable[str | tuple[str, Any
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise InputError(f"cannot read scene {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")          # a leading byte-order mark is allowed (editors write one)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path.name}: not a UTF-8 text file (byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
+                         f"a scene is a TOML text file") from None
+    if "\x00" in text:
+        raise InputError(f"{path.name}: not a text file (it contains NUL bytes); a scene is a TOML text file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
+import fmpy                                     # noqa: E402,F401  (core dependencies: missing fails)
+import pythonfmu                                # noqa: E402,F401
 
 import test_master as toy                       # noqa: E402  (toy FMU builders, same folder)
 from orchestrator import cli                    # noqa: E402
@@ -244,17 +244,11 @@ def test_build_rejects_bad_element_count(capsys):
 
 @pytest.mark.integration
 def test_build_writes_the_project_fmus(tmp_path, capsys):
-    """`boomsim build --elements 2 --out DIR` builds the four project FMUs there (skipped until
-    build_fmus and the wrappers are complete) and prints one line per FMU."""
+    """`boomsim build --elements 2 --out DIR` builds the four project FMUs there and prints one line per FMU
+    (a failing build fails this test: it is a defect, not a missing tool)."""
     from orchestrator import fmu_cache
-    try:
-        fmu_cache.load_build_module()
-    except Exception as exc:
-        pytest.skip(f"build_fmus not available: {exc}")
     code = cli.main(["build", "--elements", "2", "--out", str(tmp_path)])
-    if code == 1:
-        pytest.skip(f"project FMUs do not build yet: {capsys.readouterr().err[:200]}")
-    assert code == 0
+    assert code == 0, capsys.readouterr().err
     out = capsys.readouterr().out.splitlines()
     assert len(out) == len(fmu_cache.BUILT_FMUS)
     for name in fmu_cache.BUILT_FMUS:

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-fmpy = pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
+import fmpy                                     # noqa: E402  (a core dependency: missing fails)
+import pythonfmu                                # noqa: E402,F401
 from fmpy import read_model_description            # noqa: E402
 from fmpy.validation import validate_fmu           # noqa: E402
 

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-fmpy = pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
+import fmpy                                     # noqa: E402  (a core dependency: missing fails)
+import pythonfmu                                # noqa: E402,F401
 
 from orchestrator import master                       # noqa: E402
 from orchestrator.errors import InputError, InterfaceError, SimulationError   # noqa: E402
@@ -624,7 +624,7 @@ def test_step_sizes_land_on_the_next_communication_point(H, end):
 
 
 # ------------------------------------------------------------------------------------------------
-# Integration: the project's FMUs, built on demand into a private cache (skipped until they build)
+# Integration: the project's FMUs, built on demand into a private cache (a failing build fails)
 # ------------------------------------------------------------------------------------------------
 INTEGRATION_ELEMENTS = 2      # smallest mesh: the orchestrator is under test here, not the physics
 
@@ -632,15 +632,9 @@ INTEGRATION_ELEMENTS = 2      # smallest mesh: the orchestrator is under test he
 @pytest.fixture(scope="module")
 def real_fmus(shared_cache):
     from orchestrator import fmu_cache
-    try:
-        fmu_cache.load_build_module()
-    except InputError as exc:
-        pytest.skip(f"build_fmus not available: {exc}")
     root = shared_cache
-    try:
-        paths = fmu_cache.built_fmus(["BoomStructure", "BoomThermal"], INTEGRATION_ELEMENTS, root)
-    except Exception as exc:          # kernels or wrappers not complete yet
-        pytest.skip(f"project FMUs do not build yet: {type(exc).__name__}: {str(exc)[:200]}")
+    # a build that fails is a defect of the project, never a reason to skip (issue 16)
+    paths = fmu_cache.built_fmus(["BoomStructure", "BoomThermal"], INTEGRATION_ELEMENTS, root)
     return root, paths
 
 
@@ -850,13 +844,10 @@ def test_real_alternative_thermal_fmus(real_fmus):
     """heating = "prescribed" loads BoomThermalPrescribed: with prescribed_T1 = 2 K the recorded T1 is 2 K
     at every node but the root (0 there, the FMU's documented rule) from the first step on.
     heating.fmu = "BoomThermalQuasiSteady" (a built FMU's name) swaps in that FMU, checked against the
-    thermal interface like any other.  Skipped if those FMUs do not build yet."""
+    thermal interface like any other."""
     from orchestrator import fmu_cache
     root, _ = real_fmus
-    try:
-        fmu_cache.built_fmus(["BoomThermalPrescribed", "BoomThermalQuasiSteady"], INTEGRATION_ELEMENTS, root)
-    except Exception as exc:
-        pytest.skip(f"alternative thermal FMUs do not build yet: {type(exc).__name__}: {str(exc)[:200]}")
+    fmu_cache.built_fmus(["BoomThermalPrescribed", "BoomThermalQuasiSteady"], INTEGRATION_ELEMENTS, root)
     base = Path(__file__).resolve().parents[1] / "scenes"
     common = [f"boom.elements={INTEGRATION_ELEMENTS}", "run.end_time=0.02", "run.communication_step=0.01"]
     presc = master.run(load_scene(base / "heated_cantilever.toml",
