@@ -70,10 +70,11 @@ TIME_TOL = 1e-9                          # relative mismatch allowed between the
 # refused at once. Otherwise the kernel may use WORK_FLOOR + WORK_PER_STEP * ceil(H / step) step attempts
 # (accepted and rejected, adaptive steps included), at most MAX_WORK_PER_DO_STEP, and then returns fmi2Discard.
 # Measured (scenes/default.toml, 10 elements, H = solver.time_step = 0.01 s, the first 2 s, every 4th step
-# recorded): at most 92 structural step attempts in one fmi2DoStep during the 0.1 m start, so the floor leaves
-# a margin of 10. An attempt costs ~0.4 ms there (3.9 s of wall time for those 2 s, about 1e4 attempts), so the
-# largest budget, 1e5 attempts, is below a minute at 10 elements.
-WORK_FLOOR = 1000
+# recorded): at most 92 structural step attempts in one fmi2DoStep during the 0.1 m start. A floor of 1000 was
+# too tight: solver.step_tolerance = 1e-9 m (2 elements, H = 0.04 s) used it up in the first step; with 10000 it
+# runs (0.08 s in 12.9 s), and 1e-12 m stops after 10100 attempts in 12.5 s (~1.2 ms each at such tiny steps).
+# So a collapsing step costs at most ~10 s per fmi2DoStep, and the largest budget, 1e5 attempts, ~2 minutes.
+WORK_FLOOR = 10_000
 WORK_PER_STEP = 100                      # average sub-step down to 1/100 of the step parameter
 MAX_WORK_PER_DO_STEP = 100_000
 

@@ -500,6 +500,10 @@ def _validated(name: str, values: dict[str, Any], explicit: frozenset, source: s
         if ratio < 1.0 - STEP_RATIO_RTOL or abs(ratio - round(ratio)) > STEP_RATIO_RTOL * ratio:
             raise SceneError(f"run.output_step must be a whole multiple of run.communication_step = "
                              f"{v['run.communication_step']} s, got {out_step!r}")
+    if abs(v["boom.initial_tip_deflection"]) > v["boom.initial_length"]:
+        raise SceneError(f"boom.initial_tip_deflection must be within +-boom.initial_length = "
+                         f"{v['boom.initial_length']} m (a tip deflected further than the boom is long is not a "
+                         f"small deflection of it), got {v['boom.initial_tip_deflection']!r}")
     if v["boom.section"] == "tube" and v["boom.thickness"] > 2.0 * v["boom.radius"]:
         raise SceneError(f"boom.thickness must be <= 2 * boom.radius = {2.0 * v['boom.radius']} m, "
                          f"got {v['boom.thickness']!r}")
