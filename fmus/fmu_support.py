@@ -32,6 +32,15 @@ Error reporting, as measured with pythonfmu 0.7.0 through fmpy 0.3.32:
   care (measured: no reference is lost).
 - ``do_step`` returning False reaches the host as **fmi2Discard (2)**, with fmi2LastSuccessfulTime = start of the step.
 
+FMI 2.0 life cycle. The base class keeps the co-simulation states (instantiated, initializationMode,
+slaveInitialized, terminated): ``do_step`` outside slaveInitialized logs an error naming the call and the state
+and returns False (fmi2Discard; the instance stays usable); the other life-cycle calls in a wrong state, an
+unknown value reference, a type mismatch and a write to an output or after fmi2Terminate raise with a message
+naming them (fmi2Fatal: pythonfmu has no other way). The kernel's t = 0 is the ``startTime`` of
+fmi2SetupExperiment (``_start_time``, saved with the FMU state). Each ``do_step`` has a work budget
+(``_work_budget``, WORK_FLOOR): the structural kernel takes it as ``max_attempts``, the thermal kernel's
+sub-steps are counted (``ThermalFmuBase._guard_model``); past it, fmi2Discard with a log line saying why.
+
 So bad values raise ``ValueError`` whose message names the FMI variable (the scene key) and the value. This is
 reported at the call that brought the value in (the setter) or at ``exit_initialization_mode`` (cross-checks by
 the kernel). A solver failure (the kernel's ``RuntimeError`` subclass) is logged at error level and returns
