@@ -611,8 +611,6 @@ class BoomFmuBase(Fmi2Slave):
         start = float(start_time)
         if not math.isfinite(start):
             raise ValueError(f"fmi2SetupExperiment: startTime must be a finite number, got {start_time!r}")
-        if stop_time is not None and not float(stop_time) >= start:
-            raise ValueError(f"fmi2SetupExperiment: stopTime = {stop_time!r} s is before startTime = {start!r} s")
         self._start_time = start
 
     @_fmi_entry

@@ -50,6 +50,7 @@ import re
 import time
 import traceback
 import warnings
+import zipfile
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -410,6 +411,11 @@ def resolve_fmus(scene: Scene, cache: Path | None = None) -> dict[str, tuple[Pat
         if v not in fmu_cache.BUILT_FMUS and not (v.endswith(".fmu") or os.sep in v or "/" in v):
             raise InputError(f"{key}: '{v}' is neither an FMU path nor one of {', '.join(fmu_cache.BUILT_FMUS)}")
     built = fmu_cache.built_fmus(names, scene["boom.elements"], cache) if names else {}
+    damaged = [n for n, path in built.items() if not zipfile.is_zipfile(path)]
+    if damaged:                              # a cached build cut short or overwritten: remove it, build it again
+        for n in damaged:
+            built[n].unlink(missing_ok=True)
+        built.update(fmu_cache.built_fmus(damaged, scene["boom.elements"], cache))
     return {role: (built.get(v, Path(v)), key) for role, (v, key) in wanted.items()}
 
 

@@ -219,6 +219,15 @@ def test_damaged_cache_entry_is_unpacked_again(cache, tmp_path):
     assert fmu_cache._intact(entry, src)
 
 
+def test_damaged_cached_build_is_built_again(cache, tmp_path):
+    """A cached .fmu cut short (a full disk while it was copied, an editor): rebuilt, and the run succeeds."""
+    path = fmu_cache.built_fmus(["BoomThermal"], ELEMENTS, cache)["BoomThermal"]
+    path.write_bytes(path.read_bytes()[:1000])
+    proc = boomsim(cache, "run", "default", *SHORT, "--out", tmp_path / "o")
+    assert proc.returncode == 0, proc.stderr
+    assert zipfile.is_zipfile(path)
+
+
 # ------------------------------------------------------------------------------------------- 3. no hang
 @pytest.mark.parametrize("overrides, needles", [
     (["heating.solar_flux=1e9"], ("heating.solar_flux must be in [0, 100000]",)),

@@ -53,7 +53,7 @@ def test_plan_is_one_at_a_time_about_the_reference():
     assert ref2.scene["boom.tip_mass"] == 1.5 and [v for _, v, _ in others2] == [1.0, 2.0]
     with pytest.raises(InputError, match=r"--reference run\.coupling: not a --vary key"):
         study.plan_study(base, [("solver.time_step", [0.05])], [("run.coupling", "iterative")])
-    with pytest.raises(InputError, match=r"--vary boom\.elements=0: boom\.elements must be >= 1"):
+    with pytest.raises(InputError, match=r"--vary boom\.elements=0: boom\.elements must be in \[1, 200\]"):
         study.plan_study(base, [("boom.elements", [2, 0])])
 
 

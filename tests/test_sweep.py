@@ -86,7 +86,7 @@ def test_point_names_are_filesystem_safe():
 
 @pytest.mark.parametrize("varies, pattern", [
     ([("heating.incidense_deg", [60])], r"--vary heating\.incidense_deg: unknown key .*did you mean 'heating\.incidence_deg'"),
-    ([("boom.elements", [2, 0])], r"--vary boom\.elements=0: boom\.elements must be >= 1, got 0"),
+    ([("boom.elements", [2, 0])], r"--vary boom\.elements=0: boom\.elements must be in \[1, 200\], got 0"),
     ([("run.coupling", ["jacobi", "gauss"])], r"--vary run\.coupling=gauss: run\.coupling must be one of"),
     ([("boom.elements", [2]), ("boom.elements", [3])], r"--vary boom\.elements: the key is given more than once"),
     ([("heating.incidence_deg", [60, 60.0])], r"share the folder name"),
@@ -213,7 +213,7 @@ def test_failed_or_changed_point_is_not_skipped(tmp_path, env):
 
 @pytest.mark.parametrize("vary, pattern", [
     ("heating.incidense_deg=60,80", r"^boomsim: error: --vary heating\.incidense_deg: unknown key"),
-    ("boom.elements=2,0", r"^boomsim: error: --vary boom\.elements=0: boom\.elements must be >= 1, got 0$"),
+    ("boom.elements=2,0", r"^boomsim: error: --vary boom\.elements=0: boom\.elements must be in \[1, 200\], got 0$"),
     ("boom.elements", r"^boomsim: error: --vary 'boom\.elements': expected SECTION\.KEY=V1,V2"),
 ])
 def test_cli_bad_vary_exits_2_with_one_line_before_running(tmp_path, env, vary, pattern):
