@@ -16,8 +16,10 @@ The measures (``measures``), each the run against the reference on the reference
 
 - ``amplitude``: max_t |E_run(t) - E_ref(t)| / max|z_ref| with the running peak E(t) = max_{s<=t} |tip z(s)|
   (orchestrator.study's envelope measure): the vibration amplitude a plot shows, blind to phase;
-- ``mean_z``, ``mean_y``: |mean_run - mean_ref| / |mean_ref| of tip z and tip y over the post-deployment window
-  [t_stop + 1 s, end] (the thermal bending and the spin-up offset the boom settles about);
+- ``mean_z``: |mean_run - mean_ref| / |mean_ref| of tip z over the post-deployment window [t_stop + 1 s, end]
+  (the thermal bending the boom settles about, -53 mm);
+- ``mean_y``: the same difference for tip y, divided by max|y_ref| instead: the in-plane swing (+-0.2 m) has a
+  mean of only 8 mm, which depends on where the window cuts the last swing;
 - ``post_std_z``: the same for the standard deviation of tip z about its mean in that window (the remaining
   vibration's size);
 - ``pointwise_start``, ``pointwise_post``: max |z_run - z_ref| / max|z_ref| over the first 5 s (the stub's
@@ -90,7 +92,7 @@ def measures(run, ref) -> dict[str, float]:
     out = {
         "amplitude": float(np.max(np.abs(env - env_r)) / peak),
         "mean_z": float(abs(z[post].mean() - zr[post].mean()) / abs(zr[post].mean())),
-        "mean_y": float(abs(y[post].mean() - yr[post].mean()) / abs(yr[post].mean())),
+        "mean_y": float(abs(y[post].mean() - yr[post].mean()) / np.max(np.abs(yr))),
         "post_std_z": float(abs(z[post].std() - zr[post].std()) / zr[post].std()),
         "pointwise_start": float(np.max(np.abs(z[start] - zr[start])) / peak),
         "pointwise_post": float(np.max(np.abs(z[post] - zr[post])) / peak),
@@ -160,7 +162,7 @@ def cmd_plot(args):
         ax.plot(run["time"], run[name], lw=0.8, color="tab:red", alpha=0.8, label=args.label)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper left")
+    axes[0].legend(loc="lower left", fontsize=8)
     axes[-1].set_xlabel("time [s]")
     m = measures(run, ref)
     axes[0].set_title(f"Fig. 7(b): {args.label} against the reference (amplitude {100 * m['amplitude']:.2g} %, "
