@@ -1,5 +1,17 @@
 """Fixtures shared by the test modules that run FMUs through the orchestrator's cache."""
+import os
+
 import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def shared_jit_cache(tmp_path_factory):
+    """One compiled-kernel cache for the whole session, inherited by CLI subprocesses: the FMU caches are per
+    module, and without this every module (and every `boomsim` child) would compile the numba kernels again
+    (7-30 s each on 2 cores). A BOOMSIM_JIT_CACHE set by the caller is kept."""
+    if "BOOMSIM_JIT_CACHE" not in os.environ:
+        os.environ["BOOMSIM_JIT_CACHE"] = str(tmp_path_factory.mktemp("jit"))
+    yield os.environ["BOOMSIM_JIT_CACHE"]
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@
 numba's on-disk cache (``@njit(cache=True)``) is keyed by the source file's path and time stamp. An FMU is
 unpacked to a new folder at every instantiation, so a kernel imported from the FMU's resources would be
 compiled again each time (seconds). ``load(name)`` therefore copies ``fmus/structural/<name>.py`` to
-``$BOOMSIM_CACHE/jit/<name>-<sha256[:16]>/`` (default ``~/.cache/boomsim``) and imports it from there under the
+``$BOOMSIM_CACHE/jit/<name>-<sha256[:16]>/`` (default ``~/.cache/boomsim``; ``$BOOMSIM_JIT_CACHE`` overrides) and imports it from there under the
 module name ``boomsim_jit_<name>_<hash>``: one compile per machine and source version, then a warm import.
 
 This is infrastructure beside the kernels, not a kernel: it does the file I/O so that they need none. A compiled
@@ -45,8 +45,10 @@ _LOADED: dict[str, Loaded] = {}
 
 
 def cache_root() -> Path:
-    """``$BOOMSIM_CACHE`` or ``~/.cache/boomsim`` (the orchestrator's FMU cache uses the same rule)."""
-    env = os.environ.get("BOOMSIM_CACHE")
+    """Where ``jit/`` lives: ``$BOOMSIM_JIT_CACHE`` if set, else ``$BOOMSIM_CACHE`` or ``~/.cache/boomsim`` (the
+    orchestrator's FMU cache rule). The override lets many FMU caches (the test suite's, one per module) share
+    one compiled kernel instead of compiling it again for each."""
+    env = os.environ.get("BOOMSIM_JIT_CACHE") or os.environ.get("BOOMSIM_CACHE")
     return Path(env).expanduser() if env else Path.home() / ".cache" / "boomsim"
 
 
