@@ -693,6 +693,38 @@ class AncfBeamElements:
             K5[:, :, i, :, i] += K8
         return Q, K
 
+    def compiled_data(self):
+        """The element constants in the layout of beam_kernels_nb (float64 / int64, C-contiguous, writable).
+
+        Returns a dict: ``Ak`` (parts, rows, 64) the 1/l^k parts of A_r, ``c``, ``sgn`` (rows,); the residual's
+        reduced form ``Kg`` (m, 28, 36), ``K0`` (m, 36), the 1/l^m parts of
+            K8[u] = l (1/2 sum_p g[p] Kg(l)[p, u] - K0(l)[u]),
+        which is l sum_r sgn_r sigma_r A_r written as one linear map of the 28 products g[p] = G[a, b], 1 <= a <= b
+        <= 7, of the Gram matrix G (row and column 0 vanish: positions are taken from the left node) onto the 36
+        entries u = (a <= b) of the symmetric K8 (Kg = sum_r sgn_r Ahat_r Au_r^T, Ahat_r[p] = A_r[a, b] + A_r[b, a]
+        (a < b) or A_r[a, a], Au_r[u] = A_r[a, b]; K0 = sum_r sgn_r c_r Au_r): 28 x 36 multiplications per element
+        instead of 2 x rows x 64; ``S_sec`` (8, 8) and ``l_power`` (8,) of the section factor, ``Mxi`` (8, 8), and
+        the element polynomials in s ``phipsi``, ``phiddot`` (n, 8, 8) of the inertia matrices (Eqs. 17-19).
+        """
+        Ak = np.ascontiguousarray(np.stack(self._A), dtype=float)          # (k, rows, 64)
+        A8 = Ak.reshape(len(Ak), -1, 8, 8)
+        gp = [(a, b) for a in range(1, 8) for b in range(a, 8)]
+        up = [(a, b) for a in range(8) for b in range(a, 8)]
+        ga, gb = np.array(gp).T
+        ua, ub = np.array(up).T
+        Ahat = np.where(ga < gb, A8[:, :, ga, gb] + A8[:, :, gb, ga], A8[:, :, ga, ga])   # (k, rows, 28)
+        Au = A8[:, :, ua, ub]                                                           # (k, rows, 36)
+        K = len(Ak)
+        Kg = np.zeros((2 * K - 1, len(gp), len(up)))
+        for k in range(K):
+            for k2 in range(K):
+                Kg[k + k2] += Ahat[k].T @ (self._sgn[:, None] * Au[k2])
+        K0 = np.stack([(self._sgn * self._c) @ Au[k] for k in range(K)])
+        as_f = lambda x: np.array(x, dtype=float, order="C")             # noqa: E731  (a writable copy)
+        return {"Ak": Ak, "c": as_f(self._c), "sgn": as_f(self._sgn), "Kg": as_f(Kg), "K0": as_f(K0),
+                "S_sec": as_f(self._S_sec), "l_power": as_f(self._l_power), "Mxi": as_f(self._Mxi),
+                "phipsi": as_f(self._phipsi), "phiddot": as_f(self._phi_ddot)}
+
     def strain_energy(self, q_e, l):
         """Mechanical strain energy U of all elements (Eq. 20 without the thermal strain) [J].
 

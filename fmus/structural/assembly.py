@@ -27,12 +27,15 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
-from fmus.structural import ancf_beam, beam_mesh, rigid_hub, sections
+from fmus.structural import ancf_beam, beam_mesh, jit_cache, rigid_hub, sections
 from fmus.structural.deployment import DeploymentProfile
 from fmus.structural.generalized_alpha import (AlphaState, GeneralizedAlpha, NewtonFailure, SaddleLayout,
                                                WorkBudgetExceeded)
 
 HUB_MODES = ("clamped", "free", "spin-driven")
+KERNEL_MODULE = "beam_kernels_nb"   # the compiled problem side, loaded through jit_cache
+KERNEL_LABEL = "structural kernel"
+KERNEL_COMPILE_SECONDS = 15.0       # first-ever compile of beam_kernels_nb: 8-17 s measured (2 shared cores)
 ROOT_JOINTS = ("paper", "clamped-section")
 SPIN_STARTS = ("rigid", "steady")
 SECTIONS = ("tube", "rectangle")
@@ -42,6 +45,13 @@ DEFLECTION_SECANT_ITER = 8  # secant iterations on the tip force for the initial
 H_MIN_FRACTION = 1.0 / 1024.0  # smallest sub-step as a fraction of solver.time_step before giving up
 H_MIN_FRACTION_ADAPTIVE = 2.0**-20   # the same with adaptive steps: the error control, not Newton, sets the
                                      # early steps (~1e-4 s for the 0.1 m start, whatever solver.time_step is)
+
+
+def load_kernels(announce=None) -> jit_cache.Loaded:
+    """The compiled structural kernel through jit_cache (once per process; ``announce(line)`` is told before a
+    first-ever compile).  ``.module`` is None where numba cannot be used; ``.message`` says why or what happened."""
+    return jit_cache.load(KERNEL_MODULE, announce=announce, expected_seconds=KERNEL_COMPILE_SECONDS,
+                          label=KERNEL_LABEL)
 
 
 class StructuralSolverError(RuntimeError):
@@ -198,6 +208,93 @@ class _TimeData(dict):
         return value
 
 
+class _CompiledPath:
+    """Constants and time-dependent buffers of the compiled problem path (beam_kernels_nb).
+
+    ``at(t)`` gives (l, inertia on) and keeps the buffers A (row matrices at l), M8, KT (thermal matrix at l),
+    C8, Kin (moving-mesh inertia factors) at that time: refreshed once per new time (a time step) or new
+    temperatures (a communication step), not per Newton iteration.  They are functions of (t, temperatures)
+    only, so they never steer a trajectory (a restored FMU state finds them recomputed on its first call).
+    """
+
+    def __init__(self, model: "BoomStructure", kernels):
+        self.k = kernels
+        c = model.config
+        self.model = model
+        self.n = c.elements
+        self.off = model.beam_slice.start
+        self.n_coords = model.n_coords
+        self.tip0 = model.tip_slice.start
+        self.tip_mass = float(c.tip_mass)
+        self.hub_free = bool(model.hub_free)
+        self.hub_mass = (np.ascontiguousarray(model._hub_mass, dtype=float) if model.hub_free
+                         else np.zeros((12, 12)))
+        self.thermal = bool(model.thermal)
+        self.moving = bool(model.moving)
+        d = model.elements.compiled_data()
+        self.Ak, self.sgn, self.Kg_parts, self.K0_parts = d["Ak"], d["sgn"], d["Kg"], d["K0"]
+        self.S_sec, self.l_power, self.Mxi = d["S_sec"], d["l_power"], d["Mxi"]
+        self.phipsi, self.phiddot = d["phipsi"], d["phiddot"]
+        self.Kg, self.K0 = np.zeros(self.Kg_parts.shape[1:]), np.zeros(self.K0_parts.shape[1:])
+        self.A = np.zeros(self.Ak.shape[1:])
+        self.M8 = np.zeros((8, 8))
+        self.T8 = np.zeros((3, self.n, 8, 8))          # KT, C8, Kin
+        self.KT_parts = np.zeros((1, self.n, 8, 8))
+        # the constraint form of BoomStructure._setup_constraint_form: H as COO triplets (90 of 8064 non-zero),
+        # the Hessian basis at the structural non-zeros of lam . H_k, as (nh, m)
+        H = model.constraint_form_H
+        rows, cols = np.nonzero(H)
+        self.H_rows, self.H_cols = rows.astype(np.int64), cols.astype(np.int64)
+        self.H_vals = np.ascontiguousarray(H[rows, cols], dtype=float)
+        self.form_b = np.ascontiguousarray(model.constraint_form_b, dtype=float)
+        self.form_c = np.ascontiguousarray(model.constraint_form_c, dtype=float)
+        self.hessian_nonzero = np.ascontiguousarray(model.constraint_hessian_basis[:, model.constraint_H_nonzero].T,
+                                                    dtype=float)
+        self.G_nonzero = np.ascontiguousarray(model.constraint_G_nonzero, dtype=np.int64)
+        self.fixed_mass_values = np.ascontiguousarray(model.fixed_mass_values, dtype=float)
+        self.slot = np.ascontiguousarray(model.saddle_slot, dtype=np.int64)
+        self.diag_slots = np.ascontiguousarray(model.saddle_diag_slots, dtype=np.int64)
+        self.nnz = int(model.saddle_nnz)
+        self.width = int(model.constraint_width)
+        self._key = None            # the temperature key KT_parts belong to
+        self._state = None          # (l, l_dot, l_ddot) the buffers hold
+        self._rows_l = None         # the length A holds (the tangent's row matrices, built only when needed)
+        self._t = None              # (t, (l, inertia)) of the last call
+
+    def at(self, t, problem):
+        key = problem._temperature_key if self.thermal else None
+        cached = self._t
+        if cached is not None and (cached[0] == t or not self.moving) and key == self._key:
+            return cached[1]
+        if self.thermal and key != self._key:
+            inp = problem.inputs
+            parts = self.model.elements.thermal_matrix_parts(inp.T0, inp.T1, inp.T2)
+            self.KT_parts = np.ascontiguousarray(np.stack(parts), dtype=float)
+            self._state = None
+        self._key = key
+        L, L_d, L_dd = self.model.length(t)
+        n = self.n
+        l, l_d, l_dd = L / n, L_d / n, L_dd / n
+        # as _BoomProblem._at: before a deployment's start and after its stop C = K = 0 are not assembled
+        inertia = self.moving and not (l_d == 0.0 and l_dd == 0.0)
+        if self._state != (l, l_d, l_dd):
+            l = ancf_beam._check_length(l)
+            self.k.update_time(self.Kg_parts, self.K0_parts, l, float(l_d / l), float(l_dd / l), inertia, self.S_sec,
+                               self.l_power, self.Mxi, self.phipsi, self.phiddot, self.thermal, self.KT_parts,
+                               self.Kg, self.K0, self.M8, self.T8)
+            self._state = (l, l_d, l_dd)
+        value = (float(l), inertia)
+        self._t = (t, value)
+        return value
+
+    def rows(self, l):
+        """The row matrices A at l (for the tangent), rebuilt only when l changed since the last tangent."""
+        if self._rows_l != l:
+            self.k.update_rows(self.Ak, l, self.A)
+            self._rows_l = l
+        return self.A
+
+
 class _BoomProblem:
     """The DAE of Eq. (31) in the protocol of generalized_alpha: mass, forces, constraints.
 
@@ -206,7 +303,7 @@ class _BoomProblem:
     ``saddle_layout`` (the iteration matrix as values on a fixed, banded-orderable pattern).
     """
 
-    def __init__(self, model: "BoomStructure"):
+    def __init__(self, model: "BoomStructure", kernels=None):
         self.m = model
         self.n_coords = model.n_coords
         self.n_constraints = model.n_constraints
@@ -220,6 +317,15 @@ class _BoomProblem:
         self._kt_cache = None      # (l, KT8): the thermal matrix of the current temperatures at length l
         self._spin_cache = None
         self.inputs: StructuralInputs | None = None
+        self.compiled = kernels is not None
+        if self.compiled:
+            # the per-Newton-iteration calls go to beam_kernels_nb (one compiled call each); the numpy methods
+            # below stay the reference (and what runs with kernels=None)
+            self._nb = _CompiledPath(model, kernels)
+            self.forces = self._forces_compiled
+            self.mass_product = self._mass_product_compiled
+            self.constraint_residual = self._constraint_residual_compiled
+            self.saddle_values = self._saddle_values_compiled
 
     # ---- inputs (held over a communication step) and what the Newton loop derives from them
     @property
@@ -354,6 +460,39 @@ class _BoomProblem:
         data = np.bincount(m.saddle_slot, weights=w, minlength=m.saddle_nnz)
         return data, data[m.saddle_diag_slots]
 
+    # ---- the compiled path (kernels given): same signatures and results as the numpy methods above
+    def _forces_compiled(self, q, v, t, jacobian):
+        if jacobian:        # the sparse tangent: only the integrator's generic path asks for it
+            return _BoomProblem.forces(self, q, v, t, True)
+        nb, m = self._nb, self.m
+        l, inertia = nb.at(t, self)
+        f = nb.k.beam_forces(q, v, nb.off, l, nb.Kg, nb.K0, nb.thermal, inertia, nb.T8, nb.tip0,
+                             self._inputs.tip_force, nb.n_coords)
+        if m.hub_free and self._hub_torque_on:
+            f[:12] -= rigid_hub.torque_generalized_force(q[:12], self._inputs.hub_torque, m.config.hub_height)
+        return f, None, None
+
+    def _mass_product_compiled(self, a, t):
+        nb = self._nb
+        nb.at(t, self)
+        return nb.k.mass_product(a, nb.off, nb.n, nb.M8, nb.hub_free, nb.hub_mass, nb.tip0, nb.tip_mass,
+                                 nb.n_coords)
+
+    def _constraint_residual_compiled(self, q, t, lam):
+        nb = self._nb
+        qh = q if nb.hub_free else self._hub(q, t)[0]
+        return nb.k.constraint_residual(q, qh, nb.off, lam, nb.H_rows, nb.H_cols, nb.H_vals, nb.form_b, nb.form_c,
+                                        nb.width, nb.n_coords)
+
+    def _saddle_values_compiled(self, q, v, lam, t, cM, cC, cK):
+        nb = self._nb
+        l, inertia = nb.at(t, self)
+        qh = q if nb.hub_free else self._hub(q, t)[0]
+        return nb.k.saddle_values(q, nb.off, l, nb.Kg, nb.K0, nb.rows(l), nb.sgn, nb.thermal, inertia, nb.M8, nb.T8,
+                                  float(cM), float(cC), float(cK), qh, nb.off, lam, nb.H_rows, nb.H_cols, nb.H_vals,
+                                  nb.form_b, nb.hessian_nonzero, nb.width, nb.G_nonzero, nb.fixed_mass_values,
+                                  nb.slot, nb.nnz, nb.diag_slots)
+
     def saddle_matrix(self, q, v, lam, t, cM, cC, cK):
         """[[S, Phi_q^T], [Phi_q, 0]] as a CSC matrix (``saddle_values`` on the fixed pattern) and diag(S)."""
         m = self.m
@@ -447,7 +586,10 @@ class _BoomProblem:
 class BoomStructure:
     """Structural model of the spacecraft: build once from a config, then advance states."""
 
-    def __init__(self, config: StructuralConfig):
+    def __init__(self, config: StructuralConfig, *, compiled: bool | None = None):
+        """``compiled``: None (default) runs the Newton iteration's problem side on the numba kernels when
+        jit_cache loads them and on numpy otherwise (numba missing, or BOOMSIM_NUMBA=0); False always on numpy;
+        True on numba or raises RuntimeError saying why not.  ``kernel_status`` is jit_cache's report."""
         c = config
         self.config = c
         n = c.elements
@@ -499,7 +641,13 @@ class BoomStructure:
                                            max_iterations=c.max_newton_iterations)
         self._block_patterns = {}
         self._error_scale_parts = None      # (fixed, slope) arrays of error_scale, built on first use
-        self.problem = _BoomProblem(self)
+        if compiled is False:
+            self.kernel_status = jit_cache.Loaded(None, message="the numpy kernels were asked for (compiled=False)")
+        else:
+            self.kernel_status = load_kernels()
+            if compiled and self.kernel_status.module is None:
+                raise RuntimeError(f"compiled structural kernels requested, but {self.kernel_status.message}")
+        self.problem = _BoomProblem(self, self.kernel_status.module)
 
     # ---- helpers
     def length(self, t):

@@ -116,6 +116,12 @@ class BoomStructureFmu(support.BoomFmuBase):
     NOT_EXPOSED = frozenset()
 
     def _make_model(self, par):
+        # the compiled kernel (jit_cache: one compile per machine, logged while it runs); numpy where it cannot
+        # be had, with one warning per instance saying why
+        kernels = assembly.load_kernels(announce=self.log)
+        if kernels.module is None and not getattr(self, "_kernel_warned", False):
+            self._kernel_warned = True
+            self.log(f"{self.MODEL_NAME}: {kernels.message}", support.Fmi2Status.warning)
         return assembly.BoomStructure(assembly.StructuralConfig(**self.config_kwargs(par)))
 
     def _kernel_inputs(self, inputs):

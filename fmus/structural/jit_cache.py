@@ -73,23 +73,24 @@ def _has_index(target: Path) -> bool:
     return cache.is_dir() and any(cache.glob(f"{target.stem}.*.nbi"))
 
 
-def load(name: str, announce=None, expected_seconds: float | None = None) -> Loaded:
+def load(name: str, announce=None, expected_seconds: float | None = None, label: str | None = None) -> Loaded:
     """Import the compiled kernel module ``fmus/structural/<name>.py`` (once per process) and warm it up.
 
-    ``announce(line)``, if given, is called before a first-ever compile with "compiling the <name> kernel, once
-    per machine: ~N s" (N = ``expected_seconds``), so that a user sees why the first run waits.
+    ``announce(line)``, if given, is called before a first-ever compile with "compiling the <label>, once per
+    machine: ~N s" (label default "<name> kernel", N = ``expected_seconds``), so that a user sees why the first
+    run waits.  The result is kept per process: later calls return it without announcing again.
     """
     if name in _LOADED:
         return _LOADED[name]
     if os.environ.get(DISABLE_VARIABLE, "1").strip() == "0":
         result = Loaded(None, message=f"{DISABLE_VARIABLE}=0: the numpy kernels are used")
     else:
-        result = _import(name, announce, expected_seconds)
+        result = _import(name, announce, expected_seconds, label or f"{name} kernel")
     _LOADED[name] = result
     return result
 
 
-def _import(name, announce, expected_seconds) -> Loaded:
+def _import(name, announce, expected_seconds, label) -> Loaded:
     try:
         import numba  # noqa: F401
     except Exception as exc:   # ImportError, or a numba/llvmlite that fails to load
@@ -108,7 +109,7 @@ def _import(name, announce, expected_seconds) -> Loaded:
     compiled_now = not _has_index(target)
     if compiled_now and announce is not None:
         about = f": ~{expected_seconds:.0f} s" if expected_seconds else ""
-        announce(f"compiling the {name} kernel, once per machine{about}")
+        announce(f"compiling the {label}, once per machine{about}")
     start = time.perf_counter()
     try:
         spec = importlib.util.spec_from_file_location(module_name, target)
@@ -118,11 +119,11 @@ def _import(name, announce, expected_seconds) -> Loaded:
         module.warm_up()
     except Exception as exc:
         sys.modules.pop(module_name, None)
-        return Loaded(None, message=f"the compiled kernel {name} failed to load ({type(exc).__name__}: {exc}); "
+        return Loaded(None, message=f"the compiled {label} ({name}) failed to load ({type(exc).__name__}: {exc}); "
                                     f"the numpy kernels are used")
     seconds = time.perf_counter() - start
     if compiled_now:
-        message = f"compiled the {name} kernel, once per machine: {seconds:.1f} s{note}"
+        message = f"compiled the {label}, once per machine: {seconds:.1f} s{note}"
     else:
-        message = f"loaded the compiled {name} kernel from {target.parent} in {seconds:.2f} s{note}"
+        message = f"loaded the compiled {label} from {target.parent} in {seconds:.2f} s{note}"
     return Loaded(module, compiled_now=compiled_now, seconds=seconds, message=message)

@@ -1,0 +1,375 @@
+"""numba kernels of the structural Newton iteration: the compiled twin of ancf_beam's elastic and thermal forces
+(Eqs. 20-28), of the moving-mesh inertia terms (Eqs. 17-19) and of assembly._BoomProblem's residual pieces and
+saddle-matrix values (Eq. 31).
+
+Self-contained on purpose (imports only numpy and numba): jit_cache.load copies this file to a content-hashed
+folder of the user cache and imports it from there, so that numba's on-disk cache (``cache=True``, keyed by the
+file's path and time stamp) survives the FMU's unpacking to a new folder.  The numpy code in ancf_beam.py and
+assembly.py is the reference and the fallback; every kernel here evaluates the same sums
+(tests/test_compiled_kernels.py compares them to 1e-12).
+
+Element data (``ancf_beam.AncfBeamElements.compiled_data``): the row matrices A_r = sum_k A_k / l^k (rows, 64),
+the offsets c_r and signs sgn_r; with the Gram matrix G of an element's nodal vectors (positions from its left
+node) sigma_r = 1/2 <G, A_r> - c_r, K8 = l sum_r sgn_r sigma_r A_r, Q = (K8 (x) I3) q and
+dQ/dq = l sum_r sgn_r Z_r Z_r^T + K8 (x) I3 with Z_r = (A_r (x) I3) q.  Over all elements at once these are
+matrix products ([G_j] A^T, [w_j] A, A [E_j], Z_j^T W Z_j): they go to BLAS through np.dot, the rest are short
+loops.  One call per Newton-iteration quantity; everything that depends on the time alone (element length,
+thermal matrix at that length, inertia factors) is computed once per time by ``update_time``.
+"""
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def update_time(Kg_parts, K0_parts, l, a_rate, b_rate, inertia, S_sec, l_power, Mxi, phipsi, phiddot, thermal,
+                KT_parts, Kg, K0, M8, T8):
+    """Everything that depends on the time alone (through l, l_dot / l, l_ddot / l), written into the buffers.
+
+    Kg = sum_m Kg_m / l^m, K0 = sum_m K0_m / l^m (the residual's reduced elastic map, AncfBeamElements.
+    compiled_data); M8 = F Mxi with the section factor F = l rho int c_a c_b dA (Eq. 17); T8[0] = KT =
+    l B_0 + B_1 + B_2 / l if ``thermal`` (ancf_beam.thermal_matrix_at); if ``inertia``, T8[1] = C8 =
+    2 (l_dot/l) F phipsi and T8[2] = Kin = F ((l_dot/l)^2 phiddot + (l_ddot/l) phipsi) per element (Eqs. 18-19,
+    ancf_beam.inertia_matrices).
+    """
+    for p in range(Kg.shape[0]):
+        for u in range(Kg.shape[1]):
+            Kg[p, u] = Kg_parts[0, p, u]
+    for u in range(K0.shape[0]):
+        K0[u] = K0_parts[0, u]
+    for m in range(1, Kg_parts.shape[0]):
+        lm = l ** m
+        for p in range(Kg.shape[0]):
+            for u in range(Kg.shape[1]):
+                Kg[p, u] += Kg_parts[m, p, u] / lm
+    for m in range(1, K0_parts.shape[0]):
+        lm = l ** m
+        for u in range(K0.shape[0]):
+            K0[u] += K0_parts[m, u] / lm
+    F = np.empty((8, 8))
+    for a in range(8):
+        la = l ** l_power[a]
+        for b in range(8):
+            F[a, b] = l * (S_sec[a, b] * (la * l ** l_power[b]))
+            M8[a, b] = F[a, b] * Mxi[a, b]
+    n = T8.shape[1]
+    if thermal:
+        for j in range(n):
+            for a in range(8):
+                for b in range(8):
+                    T8[0, j, a, b] = l * KT_parts[0, j, a, b]
+        for p in range(1, KT_parts.shape[0]):
+            lp = l ** (p - 1)
+            for j in range(n):
+                for a in range(8):
+                    for b in range(8):
+                        T8[0, j, a, b] = T8[0, j, a, b] + KT_parts[p, j, a, b] / lp
+    if inertia:
+        for j in range(n):
+            for a in range(8):
+                for b in range(8):
+                    T8[1, j, a, b] = 2.0 * a_rate * F[a, b] * phipsi[j, a, b]
+                    T8[2, j, a, b] = F[a, b] * (a_rate * a_rate * phiddot[j, a, b] + b_rate * phipsi[j, a, b])
+
+
+@njit(cache=True)
+def update_rows(Ak, l, A):
+    """A (rows, 64) <- A_0 + A_1 / l + A_2 / l^2, the row matrices at l (ancf_beam._row_matrices), for the tangent."""
+    rows = A.shape[0]
+    for r in range(rows):
+        for k in range(64):
+            A[r, k] = Ak[0, r, k]
+    for p in range(1, Ak.shape[0]):
+        lp = l ** p
+        for r in range(rows):
+            for k in range(64):
+                A[r, k] += Ak[p, r, k] / lp
+
+
+@njit(cache=True)
+def _local_nodes(q, off, n, E):
+    """E (n, 8, 3) <- every element's nodal vectors, positions measured from its left node (strains are
+    translation invariant; keeps the Gram matrix free of cancellation far from the origin)."""
+    for j in range(n):
+        base = off + 12 * j
+        for a in range(8):
+            for i in range(3):
+                E[j, a, i] = q[base + 3 * a + i]
+        for i in range(3):
+            E[j, 4, i] -= E[j, 0, i]
+            E[j, 0, i] = 0.0
+
+
+@njit(cache=True)
+def _elastic_matrices(E, Kg, K0, l):
+    """K8 (n, 8, 8) = l sum_r sgn_r sigma_r A_r of every element (ancf_beam.elastic_forces' K8), in the reduced
+    form l (1/2 g Kg - K0) over the 28 Gram products g and the 36 entries of the symmetric K8."""
+    n = E.shape[0]
+    g = np.empty((n, 28))
+    for j in range(n):
+        p = 0
+        for a in range(1, 8):
+            for b in range(a, 8):
+                g[j, p] = E[j, a, 0] * E[j, b, 0] + E[j, a, 1] * E[j, b, 1] + E[j, a, 2] * E[j, b, 2]
+                p += 1
+    Ku = np.dot(g, Kg)                     # (n, 36)
+    K8 = np.empty((n, 8, 8))
+    for j in range(n):
+        u = 0
+        for a in range(8):
+            for b in range(a, 8):
+                x = l * (0.5 * Ku[j, u] - K0[u])
+                K8[j, a, b] = x
+                K8[j, b, a] = x
+                u += 1
+    return K8
+
+
+@njit(cache=True)
+def _scatter(Q, off, n, f):
+    """f[node-major system index] += element vectors Q (n, 8, 3) (element j: nodes j and j + 1)."""
+    for j in range(n):
+        base = off + 12 * j
+        for a in range(8):
+            for i in range(3):
+                f[base + 3 * a + i] += Q[j, a, i]
+
+
+@njit(cache=True)
+def beam_forces(q, v, off, l, Kg, K0, thermal, inertia, T8, tip0, tip_force, n_coords):
+    """Residual force f (n_coords,) of the boom: Q0 + Q^nu - Q_T (Eqs. 25-28) plus, with ``inertia``, the
+    moving-mesh terms C v + K q (Eqs. 18-19), node by node, minus the tip force; hub entries 0.
+
+    off: index of node 1's first coordinate; Kg, K0 and T8 = [KT, C8, Kin] (3, n, 8, 8) from update_time.
+    """
+    n = T8.shape[1]
+    E = np.empty((n, 8, 3))
+    _local_nodes(q, off, n, E)
+    K8 = _elastic_matrices(E, Kg, K0, l)
+    Q = np.empty((n, 8, 3))
+    for j in range(n):
+        if thermal:
+            for a in range(8):
+                for b in range(8):
+                    K8[j, a, b] = K8[j, a, b] - T8[0, j, a, b]
+        for a in range(8):
+            for i in range(3):
+                s = 0.0
+                for b in range(8):
+                    s += K8[j, a, b] * E[j, b, i]
+                Q[j, a, i] = s
+        if inertia:
+            base = off + 12 * j
+            for a in range(8):
+                for i in range(3):
+                    s = 0.0
+                    for b in range(8):
+                        s += T8[1, j, a, b] * v[base + 3 * b + i] + T8[2, j, a, b] * q[base + 3 * b + i]
+                    Q[j, a, i] += s
+    f = np.zeros(n_coords)
+    _scatter(Q, off, n, f)
+    for i in range(3):
+        f[tip0 + i] -= tip_force[i]
+    return f
+
+
+@njit(cache=True)
+def _tangents(E, A, sgn, l, K8):
+    """dQ/dq (n, 24, 24) = l sum_r sgn_r Z_r Z_r^T + K8 (x) I3 of every element, Z_r = (A_r (x) I3) q."""
+    n = E.shape[0]
+    rows = A.shape[0]
+    Eb = np.empty((8, 3 * n))
+    for j in range(n):
+        for b in range(8):
+            for i in range(3):
+                Eb[b, 3 * j + i] = E[j, b, i]
+    Zall = np.dot(A.reshape((8 * rows, 8)), Eb)        # row 8 r + a, column 3 j + i: (A_r E_j)[a, i]
+    Z = np.empty((rows, 24))
+    ZW = np.empty((rows, 24))
+    K = np.empty((n, 24, 24))
+    for j in range(n):
+        for r in range(rows):
+            ws = l * sgn[r]
+            for a in range(8):
+                for i in range(3):
+                    z = Zall[8 * r + a, 3 * j + i]
+                    Z[r, 3 * a + i] = z
+                    ZW[r, 3 * a + i] = ws * z
+        Kj = K[j]
+        np.dot(ZW.T, Z, Kj)
+        for a in range(8):
+            for b in range(8):
+                for i in range(3):
+                    Kj[3 * a + i, 3 * b + i] += K8[j, a, b]
+    return K
+
+
+@njit(cache=True)
+def element_forces(q, off, n, l, Kg, K0, A, sgn, jacobian):
+    """(Q (n, 24), dQ/dq (n, 24, 24) or an empty array) of ancf_beam.AncfBeamElements.elastic_forces for the
+    elements of the system vector q (element j: q[off + 12 j : off + 12 j + 24]); A = the row matrices at l."""
+    E = np.empty((n, 8, 3))
+    _local_nodes(q, off, n, E)
+    K8 = _elastic_matrices(E, Kg, K0, l)
+    Q = np.empty((n, 24))
+    for j in range(n):
+        for a in range(8):
+            for i in range(3):
+                s = 0.0
+                for b in range(8):
+                    s += K8[j, a, b] * E[j, b, i]
+                Q[j, 3 * a + i] = s
+    if jacobian:
+        return Q, _tangents(E, A, sgn, l, K8)
+    return Q, np.empty((0, 24, 24))
+
+
+@njit(cache=True)
+def _constraint_gradient(q, qh, nb0, H_rows, H_cols, H_vals, form_b):
+    """(x = [q_hub, q_1] (24,), Gx = H x + b (m, 24)): the constraint form of assembly, H as COO triplets."""
+    x = np.empty(24)
+    for i in range(12):
+        x[i] = qh[i]
+        x[12 + i] = q[nb0 + i]
+    mc = form_b.shape[0]
+    Gx = np.empty((mc, 24))
+    for k in range(mc):
+        for p in range(24):
+            Gx[k, p] = 0.0
+    Gf = Gx.reshape(24 * mc)
+    for e in range(H_rows.shape[0]):
+        Gf[H_rows[e]] += H_vals[e] * x[H_cols[e]]
+    for k in range(mc):
+        for p in range(24):
+            Gx[k, p] += form_b[k, p]
+    return x, Gx
+
+
+@njit(cache=True)
+def constraint_residual(q, qh, nb0, lam, H_rows, H_cols, H_vals, form_b, form_c, width, n_coords):
+    """(Phi (m,), Phi_q^T lam (n_coords,)) of assembly._BoomProblem.constraint_residual:
+    Phi = 1/2 (Gx + b) . x + c, and lam . G on the leading ``width`` coordinates."""
+    x, Gx = _constraint_gradient(q, qh, nb0, H_rows, H_cols, H_vals, form_b)
+    mc = Gx.shape[0]
+    Phi = np.empty(mc)
+    for k in range(mc):
+        s = 0.0
+        for i in range(24):
+            s += (Gx[k, i] + form_b[k, i]) * x[i]
+        Phi[k] = 0.5 * s + form_c[k]
+    f = np.zeros(n_coords)
+    lead = 24 - width
+    for k in range(mc):
+        lk = lam[k]
+        for p in range(width):
+            f[p] += lk * Gx[k, lead + p]
+    return Phi, f
+
+
+@njit(cache=True)
+def mass_product(acc, off, n, M8, hub_free, hub_mass, tip0, tip_mass, n_coords):
+    """M a (n_coords,): element products with M8 (Eq. 17), the hub block (Eq. 29) and the tip mass."""
+    out = np.zeros(n_coords)
+    for j in range(n):
+        base = off + 12 * j
+        for a in range(8):
+            for i in range(3):
+                s = 0.0
+                for b in range(8):
+                    s += M8[a, b] * acc[base + 3 * b + i]
+                out[base + 3 * a + i] += s
+    if hub_free:
+        for p in range(12):
+            s = 0.0
+            for k in range(12):
+                s += hub_mass[p, k] * acc[k]
+            out[p] += s
+    for i in range(3):
+        out[tip0 + i] += tip_mass * acc[tip0 + i]
+    return out
+
+
+@njit(cache=True)
+def saddle_values(q, off, l, Kg, K0, A, sgn, thermal, inertia, M8, T8, cM, cC, cK, qh, nb0, lam, H_rows, H_cols,
+                  H_vals, form_b, hessian_nonzero, width, G_nonzero, fixed_mass_values, slot, nnz, diag_slots):
+    """(values on the saddle pattern, diag S) of assembly._BoomProblem.saddle_values, in one call.
+
+    A: the row matrices at l (update_rows).  Element blocks cK dQ/dq + (cM M8 - cK KT8 + cC C8 + cK Kin) (x) I3, then cM times the fixed mass (hub, tip),
+    cK times the constraint Hessian lam . H_k (``hessian_nonzero`` = its basis at the structural non-zeros,
+    (nh, m)) and the Jacobian G twice, summed into ``slot`` in the order of the numpy reference's bincount.
+    """
+    n = T8.shape[1]
+    E = np.empty((n, 8, 3))
+    _local_nodes(q, off, n, E)
+    K8 = _elastic_matrices(E, Kg, K0, l)
+    K = _tangents(E, A, sgn, l, K8)
+    data = np.zeros(nnz)
+    S8 = np.empty((8, 8))
+    k = 0
+    for j in range(n):
+        for a in range(8):
+            for b in range(8):
+                s = cM * M8[a, b]
+                if thermal:
+                    s = s - cK * T8[0, j, a, b]
+                if inertia:
+                    s = s + cC * T8[1, j, a, b] + cK * T8[2, j, a, b]
+                S8[a, b] = s
+        Kj = K[j]
+        for ai in range(24):
+            for bj in range(24):
+                Kj[ai, bj] *= cK
+        for a in range(8):
+            for b in range(8):
+                for i in range(3):
+                    Kj[3 * a + i, 3 * b + i] += S8[a, b]
+        for ai in range(24):
+            for bj in range(24):
+                data[slot[k]] += Kj[ai, bj]
+                k += 1
+    for p in range(fixed_mass_values.shape[0]):
+        data[slot[k]] += cM * fixed_mass_values[p]
+        k += 1
+    x, Gx = _constraint_gradient(q, qh, nb0, H_rows, H_cols, H_vals, form_b)
+    mc = Gx.shape[0]
+    for p in range(hessian_nonzero.shape[0]):
+        s = 0.0
+        for kk in range(mc):
+            s += lam[kk] * hessian_nonzero[p, kk]
+        data[slot[k]] += cK * s
+        k += 1
+    lead = 24 - width
+    for rep in range(2):
+        for p in range(G_nonzero.shape[0]):
+            idx = G_nonzero[p]
+            data[slot[k]] += Gx[idx // width, lead + idx % width]
+            k += 1
+    diag = np.empty(diag_slots.shape[0])
+    for p in range(diag_slots.shape[0]):
+        diag[p] = data[diag_slots[p]]
+    return data, diag
+
+
+def warm_up():
+    """Call every kernel once on a one-element boom (float64 / int64 arrays, booleans, as the callers pass them),
+    so that compiling happens here and numba's cache holds the signatures the Newton iteration uses."""
+    n, rows, off, nc, mc = 1, 2, 12, 36, 2
+    Ak = np.zeros((3, rows, 64))
+    Ak[0, :, 0] = 1.0
+    A, sgn = np.zeros((rows, 64)), np.ones(rows)
+    Kg, K0 = np.zeros((28, 36)), np.zeros(36)
+    M8, eye8, l_power = np.zeros((8, 8)), np.eye(8), np.zeros(8)
+    per_element = np.zeros((n, 8, 8))
+    T8 = np.zeros((3, n, 8, 8))
+    update_time(np.zeros((5, 28, 36)), np.zeros((3, 36)), 0.5, 0.1, 0.0, True, eye8, l_power, eye8, per_element,
+                per_element, True, np.zeros((3, n, 8, 8)), Kg, K0, M8, T8)
+    update_rows(Ak, 0.5, A)
+    q, v = np.linspace(0.0, 1.0, nc), np.zeros(nc)
+    beam_forces(q, v, off, 0.5, Kg, K0, True, True, T8, off, np.zeros(3), nc)
+    element_forces(q, off, n, 0.5, Kg, K0, A, sgn, True)
+    idx, vals = np.zeros(1, dtype=np.int64), np.zeros(1)
+    form_b, lam = np.zeros((mc, 24)), np.zeros(mc)
+    constraint_residual(q, q[:12], off, lam, idx, idx, vals, form_b, np.zeros(mc), 24, nc)
+    mass_product(q, off, n, M8, True, np.eye(12), off, 1.0, nc)
+    slot = np.zeros(n * 576 + 1 + 1 + 2, dtype=np.int64)
+    saddle_values(q, off, 0.5, Kg, K0, A, sgn, True, True, M8, T8, 1.0, 1.0, 1.0, q[:12], off, lam, idx, idx,
+                  vals, form_b, np.zeros((1, mc)), 24, idx, np.ones(1), slot, 1, idx)

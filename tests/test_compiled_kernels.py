@@ -1,0 +1,257 @@
+"""The compiled structural kernel (fmus/structural/beam_kernels_nb.py) against the numpy reference it replaces.
+
+Reference throughout: the numpy implementation in ancf_beam.py (AncfBeamElements.elastic_forces, thermal_matrix,
+inertia_matrices) and assembly.py (_BoomProblem with kernels=None, i.e. BoomStructure(compiled=False), the path
+BOOMSIM_NUMBA=0 selects).  The two evaluate the same sums in a different order (BLAS products, the reduced
+28 x 36 elastic map), so they agree to round-off, not bit for bit: the tolerance 1e-12 relative (to the largest
+entry of the reference quantity) leaves ~1e3-1e4 ulps for the summation order and is far below anything a
+Newton iteration or a trajectory can see (the integrator's residual test is 1e-6 of the force level).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from fmus.structural import assembly, jit_cache                                   # noqa: E402
+from fmus.structural.assembly import BoomStructure, StructuralConfig, StructuralInputs   # noqa: E402
+
+REL_TOL = 1e-12                 # compiled vs numpy, relative to the largest entry of the numpy value
+TRAJECTORY_TOL = 1e-9           # 10 s trajectory, relative to the peak tip deflection (issue 13)
+SPIN_3RPM = 3.0 * 2.0 * np.pi / 60.0
+CASES = [(section, strain) for section in ("tube", "rectangle") for strain in ("continuum", "centreline")]
+
+
+@pytest.fixture(scope="module")
+def kernels():
+    loaded = assembly.load_kernels()
+    if loaded.module is None:       # numba is a dependency: not having it here is a broken environment
+        pytest.fail(f"the compiled kernel did not load: {loaded.message}")
+    return loaded.module
+
+
+def _rel(a, b):
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / np.max(np.abs(b)))
+
+
+def _random_state(model, rng, amplitude):
+    """The reference straight boom at the model's start length, every coordinate perturbed by ``amplitude``
+    times a standard normal (positions scaled by the element length): strains of order amplitude."""
+    L = model.length(0.0)[0]
+    n = model.config.elements
+    qb = model.mesh.reference_configuration(L)
+    scale = np.tile(np.repeat([L / n, 1.0, 1.0, 1.0], 3), n + 1)
+    qb = qb + amplitude * scale * rng.standard_normal(qb.size)
+    q = np.zeros(model.n_coords)
+    q[model.beam_slice] = qb
+    if model.hub_free:
+        q[:12] = model.qh0 + amplitude * rng.standard_normal(12)
+    return q
+
+
+@pytest.mark.parametrize("section, strain", CASES)
+@pytest.mark.parametrize("l", [0.01, 0.75])
+def test_element_forces_and_tangent_match_numpy(kernels, section, strain, l):
+    """Q and dQ/dq of every element (Eqs. 26-27) at random states, both sections, both bending strains, at the
+    section-4 start length (l = 0.01 m) and a deployed one; reference AncfBeamElements.elastic_forces."""
+    cfg = StructuralConfig(elements=6, section=section, bending_strain=strain, initial_length=6 * l,
+                           deployment=False, hub="clamped")
+    model = BoomStructure(cfg, compiled=False)
+    el = model.elements
+    d = el.compiled_data()
+    n = cfg.elements
+    rng = np.random.default_rng(11)
+    Kg, K0, M8, T8 = np.zeros((28, 36)), np.zeros(36), np.zeros((8, 8)), np.zeros((3, n, 8, 8))
+    kernels.update_time(d["Kg"], d["K0"], l, 0.0, 0.0, False, d["S_sec"], d["l_power"], d["Mxi"], d["phipsi"],
+                        d["phiddot"], False, np.zeros((1, n, 8, 8)), Kg, K0, M8, T8)
+    A = np.zeros(d["Ak"].shape[1:])
+    kernels.update_rows(d["Ak"], l, A)
+    for amplitude in (1e-3, 3e-2):
+        qb = _random_state(model, rng, amplitude)[model.beam_slice]
+        Q_ref, K_ref = el.elastic_forces(model.mesh.gather(qb), l, jacobian=True)
+        Q, K = kernels.element_forces(qb, 0, n, l, Kg, K0, A, d["sgn"], True)
+        assert _rel(Q, Q_ref) < REL_TOL, (amplitude, _rel(Q, Q_ref))
+        assert _rel(K, K_ref) < REL_TOL, (amplitude, _rel(K, K_ref))
+
+
+def _problem_pair(cfg):
+    """(compiled problem, numpy problem) of one configuration, with the same random inputs held."""
+    compiled, reference = BoomStructure(cfg, compiled=True), BoomStructure(cfg, compiled=False)
+    assert compiled.problem.compiled and not reference.problem.compiled
+    n = cfg.elements
+    rng = np.random.default_rng(5)
+    inputs = StructuralInputs(T0=295.0 + 20.0 * rng.random(n + 1), T1=10.0 * rng.standard_normal(n + 1),
+                              T2=5.0 * rng.standard_normal(n + 1), tip_force=rng.standard_normal(3),
+                              hub_torque=rng.standard_normal(3) if cfg.hub == "free" else np.zeros(3))
+    compiled.problem.inputs = inputs
+    reference.problem.inputs = inputs
+    return compiled, reference, rng
+
+
+PROBLEM_CASES = [
+    # (section, strain, hub, deployment, t): moving length while accelerating (t = 1 s) and at constant speed
+    # (t = 5 s), a fixed length, and the three hub modes
+    ("tube", "continuum", "free", True, 1.0),
+    ("tube", "centreline", "free", True, 5.0),
+    ("rectangle", "continuum", "clamped", True, 1.0),
+    ("rectangle", "centreline", "spin-driven", False, 2.0),
+    ("tube", "continuum", "clamped", False, 0.5),
+]
+
+
+@pytest.mark.parametrize("section, strain, hub, deployment, t", PROBLEM_CASES)
+def test_problem_side_matches_numpy(section, strain, hub, deployment, t):
+    """forces, mass_product, constraint_residual and saddle_values of _BoomProblem (the calls the Newton iteration
+    makes) with thermal loads Q_T (Eq. 28), tip force and hub torque, at random states and multipliers;
+    reference: the same problem on the numpy path (compiled=False)."""
+    cfg = StructuralConfig(elements=7, section=section, bending_strain=strain, hub=hub, deployment=deployment,
+                           spin_rate=SPIN_3RPM, thermal_loads=True)
+    compiled, reference, rng = _problem_pair(cfg)
+    pc, pn = compiled.problem, reference.problem
+    if deployment:
+        assert pc._nb.at(t, pc)[1], "the moving-mesh inertia terms must be on at this time"
+    for amplitude in (1e-3, 2e-2):
+        q = _random_state(reference, rng, amplitude)
+        v = rng.standard_normal(q.size)
+        a = 100.0 * rng.standard_normal(q.size)
+        lam = 1e3 * rng.standard_normal(reference.n_constraints)
+        f, _, _ = pc.forces(q, v, t, False)
+        f_ref, _, _ = pn.forces(q, v, t, False)
+        assert _rel(f, f_ref) < REL_TOL
+        assert _rel(pc.mass_product(a, t), pn.mass_product(a, t)) < REL_TOL
+        Phi, cf = pc.constraint_residual(q, t, lam)
+        Phi_ref, cf_ref = pn.constraint_residual(q, t, lam)
+        assert _rel(cf, cf_ref) < REL_TOL
+        # Phi = 1/2 x.H x + b.x + c is small against its terms (|c| ~ hub size): measured against those terms
+        terms = np.max(np.abs(reference.constraint_form_c)) + np.max(np.abs(q[:24]))
+        assert np.max(np.abs(Phi - Phi_ref)) < REL_TOL * terms
+        cM, cC, cK = 1.3e3, 0.7, 0.9
+        S, diag = pc.saddle_values(q, v, lam, t, cM, cC, cK)
+        S_ref, diag_ref = pn.saddle_values(q, v, lam, t, cM, cC, cK)
+        assert _rel(S, S_ref) < REL_TOL
+        assert _rel(diag, diag_ref) < REL_TOL
+
+
+def test_thermal_matrix_follows_the_inputs_and_the_length():
+    """The compiled path's buffers are refreshed when the temperatures change (new inputs) and at every new
+    length: forces at a second set of temperatures and a later time match the numpy reference."""
+    cfg = StructuralConfig(elements=5, hub="clamped", thermal_loads=True)
+    compiled, reference, rng = _problem_pair(cfg)
+    q = _random_state(reference, rng, 1e-3)
+    v = np.zeros_like(q)
+    for t in (0.5, 0.5, 3.0):
+        new = StructuralInputs(T0=300.0 + 30.0 * rng.random(6), T1=20.0 * rng.random(6), T2=np.zeros(6))
+        compiled.problem.inputs = new
+        reference.problem.inputs = new
+        f = compiled.problem.forces(q, v, t, False)[0]
+        f_ref = reference.problem.forces(q, v, t, False)[0]
+        assert _rel(f, f_ref) < REL_TOL
+
+
+def _section4_history(model, t_end=10.0, output_step=0.04):
+    """Tip deflections (hub frame, Eq. 44) every output_step of the heated section-4 deployment (free hub, 3 rpm):
+    the temperatures ramp up over the first second, as a thermal FMU's would."""
+    n = model.config.elements
+    state = model.initial_state()
+    tips, t = [], 0.0
+    for k in range(1, int(round(t_end / output_step)) + 1):
+        t = k * output_step
+        ramp = min(t, 1.0)
+        inputs = StructuralInputs(T0=np.full(n + 1, 290.0 + 10.0 * ramp), T1=np.linspace(0.0, 5.0, n + 1) * ramp,
+                                  T2=np.zeros(n + 1))
+        state = model.advance(state, t, inputs)
+        out = model.outputs(state)
+        tips.append((out["tip_deflection_y"], out["tip_deflection_z"]))
+    return np.array(tips)
+
+
+def test_section4_trajectory_matches_the_numpy_path(monkeypatch):
+    """10 s of the section-4 deployment (10 elements, free hub at 3 rpm, adaptive steps) with thermal loads: the
+    tip deflection history on the compiled path within 1e-9 of its peak of the BOOMSIM_NUMBA=0 path's
+    (reference: that numpy run; measured difference 2.7e-11 of the peak)."""
+    cfg = StructuralConfig(hub="free", spin_rate=SPIN_3RPM, thermal_loads=True)
+    compiled = BoomStructure(cfg)
+    assert compiled.problem.compiled, compiled.kernel_status.message
+    tips = _section4_history(compiled)
+    monkeypatch.setenv(jit_cache.DISABLE_VARIABLE, "0")
+    monkeypatch.setattr(jit_cache, "_LOADED", {})
+    reference = BoomStructure(cfg)
+    assert not reference.problem.compiled
+    assert "BOOMSIM_NUMBA=0" in reference.kernel_status.message
+    tips_ref = _section4_history(reference)
+    peak = np.max(np.abs(tips_ref))
+    assert peak > 1e-3          # the history is not trivially zero (1 mm start deflection, then vibration)
+    assert np.max(np.abs(tips - tips_ref)) <= TRAJECTORY_TOL * peak
+
+
+FALLBACK_SCRIPT = r'''
+import json, sys
+sys.modules["numba"] = None          # import numba now raises ImportError, as on a machine without it
+sys.path.insert(0, REPO)
+import numpy as np
+from fmus.structural.assembly import BoomStructure, StructuralConfig, StructuralInputs
+from fmus.structural.boom_structure_fmu import BoomStructureFmu
+model = BoomStructure(StructuralConfig(elements=3))
+state = model.advance(model.initial_state(), 0.05, model._neutral_inputs())
+fmu = BoomStructureFmu(instance_name="fallback", elements=3)
+fmu.exit_initialization_mode()
+fmu.do_step(0.0, 0.02)
+print(json.dumps({"compiled": model.problem.compiled, "message": model.kernel_status.message,
+                  "t": state.alpha.t, "steps": state.steps,
+                  "log": [[int(m.status), m.msg] for m in fmu.log_queue]}))
+'''
+
+
+def test_fallback_without_numba_runs_numpy_and_says_why(tmp_path):
+    """With numba unimportable (sys.modules["numba"] = None in a fresh interpreter) the structure runs on the numpy
+    kernels, its kernel_status says why, and the FMU logs exactly one warning saying so."""
+    script = FALLBACK_SCRIPT.replace("REPO)", repr(str(REPO)) + ")")
+    env = dict(os.environ, BOOMSIM_CACHE=str(tmp_path / "cache"))
+    env.pop(jit_cache.DISABLE_VARIABLE, None)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report["compiled"] is False
+    assert "numba is not importable" in report["message"] and "numpy kernels are used" in report["message"]
+    assert report["t"] == pytest.approx(0.05) and report["steps"] >= 1
+    warnings = [msg for status, msg in report["log"] if status == 1]      # fmi2Warning
+    assert len(warnings) == 1 and "numba is not importable" in warnings[0], report["log"]
+    assert not (tmp_path / "cache" / "jit").exists()      # nothing was copied or compiled
+
+
+def test_first_load_announces_the_compile_once(tmp_path):
+    """An empty cache compiles, and says so first in one line naming the structural kernel and the expected
+    time; the next process finds the cached copy and announces nothing (jit_cache's content-hashed copy)."""
+    script = textwrap.dedent(f'''
+        import json, sys
+        sys.path.insert(0, {str(REPO)!r})
+        from fmus.structural import assembly
+        lines = []
+        loaded = assembly.load_kernels(announce=lines.append)
+        assembly.load_kernels(announce=lines.append)        # the same process: kept, not announced again
+        print(json.dumps({{"lines": lines, "module": loaded.module is not None, "compiled": loaded.compiled_now,
+                          "message": loaded.message}}))
+    ''')
+    env = dict(os.environ, BOOMSIM_CACHE=str(tmp_path / "cache"))
+    env.pop(jit_cache.DISABLE_VARIABLE, None)
+    reports = []
+    for _ in range(2):
+        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900)
+        assert done.returncode == 0, done.stderr
+        reports.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    first, second = reports
+    assert first["module"] and first["compiled"]
+    assert len(first["lines"]) == 1
+    assert first["lines"][0].startswith("compiling the structural kernel, once per machine: ~")
+    assert second["module"] and not second["compiled"] and second["lines"] == []
+    assert "loaded the compiled structural kernel" in second["message"]
