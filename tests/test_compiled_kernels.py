@@ -135,6 +135,10 @@ def test_problem_side_matches_numpy(section, strain, hub, deployment, t):
         # Phi = 1/2 x.H x + b.x + c is small against its terms (|c| ~ hub size): measured against those terms
         terms = np.max(np.abs(reference.constraint_form_c)) + np.max(np.abs(q[:24]))
         assert np.max(np.abs(Phi - Phi_ref)) < REL_TOL * terms
+        # the fused call of the three (an optional fast path) returns the same arrays, on both paths
+        for p, ref in ((pc, (f, Phi, cf, pc.mass_product(a, t))), (pn, (f_ref, Phi_ref, cf_ref, pn.mass_product(a, t)))):
+            for x, y in zip(p.newton_residual(q, v, a, lam, t), ref):
+                np.testing.assert_array_equal(x, y)
         cM, cC, cK = 1.3e3, 0.7, 0.9
         S, diag = pc.saddle_values(q, v, lam, t, cM, cC, cK)
         S_ref, diag_ref = pn.saddle_values(q, v, lam, t, cM, cC, cK)

@@ -484,6 +484,21 @@ class _BoomProblem:
         return nb.k.constraint_residual(q, qh, nb.off, lam, nb.H_rows, nb.H_cols, nb.H_vals, nb.form_b, nb.form_c,
                                         nb.width, nb.n_coords)
 
+    def newton_residual(self, q, v, a, lam, t):
+        """(f, Phi, Phi_q^T lam, M a): forces(q, v, t, False)[0], constraint_residual(q, t, lam) and
+        mass_product(a, t) of one Newton iteration, as one compiled call on the compiled path (an optional
+        fast path for the integrator: the three separate calls cost it three call overheads)."""
+        if not self.compiled or (self.m.hub_free and self._hub_torque_on):
+            f = self.forces(q, v, t, False)[0]
+            Phi, cf = self.constraint_residual(q, t, lam)
+            return f, Phi, cf, self.mass_product(a, t)
+        nb = self._nb
+        l, inertia = nb.at(t, self)
+        qh = q if nb.hub_free else self._hub(q, t)[0]
+        return nb.k.newton_residual(q, v, a, lam, qh, nb.off, l, nb.Kg, nb.K0, nb.thermal, inertia, nb.M8, nb.T8,
+                                    nb.tip0, self._inputs.tip_force, nb.hub_free, nb.hub_mass, nb.tip_mass, nb.H_rows,
+                                    nb.H_cols, nb.H_vals, nb.form_b, nb.form_c, nb.width, nb.n_coords)
+
     def _saddle_values_compiled(self, q, v, lam, t, cM, cC, cK):
         nb = self._nb
         l, inertia = nb.at(t, self)

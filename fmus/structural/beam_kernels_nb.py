@@ -31,25 +31,28 @@ def update_time(Kg_parts, K0_parts, l, a_rate, b_rate, inertia, S_sec, l_power, 
     2 (l_dot/l) F phipsi and T8[2] = Kin = F ((l_dot/l)^2 phiddot + (l_ddot/l) phipsi) per element (Eqs. 18-19,
     ancf_beam.inertia_matrices).
     """
+    # reciprocal powers: one division per power, not per entry (divisions do not pipeline)
     for p in range(Kg.shape[0]):
         for u in range(Kg.shape[1]):
             Kg[p, u] = Kg_parts[0, p, u]
     for u in range(K0.shape[0]):
         K0[u] = K0_parts[0, u]
     for m in range(1, Kg_parts.shape[0]):
-        lm = l ** m
+        rm = 1.0 / l ** m
         for p in range(Kg.shape[0]):
             for u in range(Kg.shape[1]):
-                Kg[p, u] += Kg_parts[m, p, u] / lm
+                Kg[p, u] += Kg_parts[m, p, u] * rm
     for m in range(1, K0_parts.shape[0]):
-        lm = l ** m
+        rm = 1.0 / l ** m
         for u in range(K0.shape[0]):
-            K0[u] += K0_parts[m, u] / lm
+            K0[u] += K0_parts[m, u] * rm
+    lp = np.empty(8)
+    for a in range(8):
+        lp[a] = l ** l_power[a]
     F = np.empty((8, 8))
     for a in range(8):
-        la = l ** l_power[a]
         for b in range(8):
-            F[a, b] = l * (S_sec[a, b] * (la * l ** l_power[b]))
+            F[a, b] = l * (S_sec[a, b] * (lp[a] * lp[b]))
             M8[a, b] = F[a, b] * Mxi[a, b]
     n = T8.shape[1]
     if thermal:
@@ -58,11 +61,11 @@ def update_time(Kg_parts, K0_parts, l, a_rate, b_rate, inertia, S_sec, l_power, 
                 for b in range(8):
                     T8[0, j, a, b] = l * KT_parts[0, j, a, b]
         for p in range(1, KT_parts.shape[0]):
-            lp = l ** (p - 1)
+            rp = 1.0 / l ** (p - 1)
             for j in range(n):
                 for a in range(8):
                     for b in range(8):
-                        T8[0, j, a, b] = T8[0, j, a, b] + KT_parts[p, j, a, b] / lp
+                        T8[0, j, a, b] = T8[0, j, a, b] + KT_parts[p, j, a, b] * rp
     if inertia:
         for j in range(n):
             for a in range(8):
@@ -79,10 +82,10 @@ def update_rows(Ak, l, A):
         for k in range(64):
             A[r, k] = Ak[0, r, k]
     for p in range(1, Ak.shape[0]):
-        lp = l ** p
+        rp = 1.0 / l ** p
         for r in range(rows):
             for k in range(64):
-                A[r, k] += Ak[p, r, k] / lp
+                A[r, k] += Ak[p, r, k] * rp
 
 
 @njit(cache=True)
@@ -146,25 +149,35 @@ def beam_forces(q, v, off, l, Kg, K0, thermal, inertia, T8, tip0, tip_force, n_c
     _local_nodes(q, off, n, E)
     K8 = _elastic_matrices(E, Kg, K0, l)
     Q = np.empty((n, 8, 3))
+    r1 = np.empty(3)
     for j in range(n):
         if thermal:
             for a in range(8):
                 for b in range(8):
                     K8[j, a, b] = K8[j, a, b] - T8[0, j, a, b]
-        for a in range(8):
-            for i in range(3):
-                s = 0.0
-                for b in range(8):
-                    s += K8[j, a, b] * E[j, b, i]
-                Q[j, a, i] = s
         if inertia:
+            # Kin acts on the absolute coordinates: Kin q_e = Kin E + (Kin[:, 0] + Kin[:, 4]) r_1, since E
+            # differs from q_e only in its positions (E_0 = 0 = r_1 - r_1, E_4 = r_2 - r_1)
             base = off + 12 * j
+            for i in range(3):
+                r1[i] = q[base + i]
+            for a in range(8):
+                for b in range(8):
+                    K8[j, a, b] = K8[j, a, b] + T8[2, j, a, b]
+            for a in range(8):
+                k0 = T8[2, j, a, 0] + T8[2, j, a, 4]
+                for i in range(3):
+                    s = k0 * r1[i]
+                    for b in range(8):
+                        s += K8[j, a, b] * E[j, b, i] + T8[1, j, a, b] * v[base + 3 * b + i]
+                    Q[j, a, i] = s
+        else:
             for a in range(8):
                 for i in range(3):
                     s = 0.0
                     for b in range(8):
-                        s += T8[1, j, a, b] * v[base + 3 * b + i] + T8[2, j, a, b] * q[base + 3 * b + i]
-                    Q[j, a, i] += s
+                        s += K8[j, a, b] * E[j, b, i]
+                    Q[j, a, i] = s
     f = np.zeros(n_coords)
     _scatter(Q, off, n, f)
     for i in range(3):
@@ -289,6 +302,17 @@ def mass_product(acc, off, n, M8, hub_free, hub_mass, tip0, tip_mass, n_coords):
 
 
 @njit(cache=True)
+def newton_residual(q, v, acc, lam, qh, off, l, Kg, K0, thermal, inertia, M8, T8, tip0, tip_force, hub_free, hub_mass,
+                    tip_mass, H_rows, H_cols, H_vals, form_b, form_c, width, n_coords):
+    """(f, Phi, Phi_q^T lam, M a) of one Newton iteration in one call: beam_forces, constraint_residual and
+    mass_product with the same arguments (assembly._BoomProblem.newton_residual)."""
+    f = beam_forces(q, v, off, l, Kg, K0, thermal, inertia, T8, tip0, tip_force, n_coords)
+    Phi, cf = constraint_residual(q, qh, off, lam, H_rows, H_cols, H_vals, form_b, form_c, width, n_coords)
+    Ma = mass_product(acc, off, T8.shape[1], M8, hub_free, hub_mass, tip0, tip_mass, n_coords)
+    return f, Phi, cf, Ma
+
+
+@njit(cache=True)
 def saddle_values(q, off, l, Kg, K0, A, sgn, thermal, inertia, M8, T8, cM, cC, cK, qh, nb0, lam, H_rows, H_cols,
                   H_vals, form_b, hessian_nonzero, width, G_nonzero, fixed_mass_values, slot, nnz, diag_slots):
     """(values on the saddle pattern, diag S) of assembly._BoomProblem.saddle_values, in one call.
@@ -370,6 +394,8 @@ def warm_up():
     form_b, lam = np.zeros((mc, 24)), np.zeros(mc)
     constraint_residual(q, q[:12], off, lam, idx, idx, vals, form_b, np.zeros(mc), 24, nc)
     mass_product(q, off, n, M8, True, np.eye(12), off, 1.0, nc)
+    newton_residual(q, v, q, lam, q[:12], off, 0.5, Kg, K0, True, True, M8, T8, off, np.zeros(3), True, np.eye(12),
+                    1.0, idx, idx, vals, form_b, np.zeros(mc), 24, nc)
     slot = np.zeros(n * 576 + 1 + 1 + 2, dtype=np.int64)
     saddle_values(q, off, 0.5, Kg, K0, A, sgn, True, True, M8, T8, 1.0, 1.0, 1.0, q[:12], off, lam, idx, idx,
                   vals, form_b, np.zeros((1, mc)), 24, idx, np.ones(1), slot, 1, idx)
