@@ -1,13 +1,14 @@
 """The compiled structural kernel (beam_kernels_nb, numba) against the numpy reference: prints, asserts nothing.
 
-1. Problem-side calls of one Newton iteration (forces, mass_product, constraint_residual) and of one iteration
-   matrix (saddle_values), numpy vs compiled, us per call, at 5/10/20/40/80 elements: the heated section-4
-   boom (free hub, 3 rpm, deploying at t = 3 s), random state.  Best of 5 repeats, numpy and compiled
-   alternated in each repeat.
+1. Problem-side calls of one Newton iteration (forces, mass_product, constraint_residual; and the three fused as
+   newton_residual) and of one iteration matrix (saddle_values), numpy vs compiled, us per call, at 5/10/20/40/80 elements: the heated section-4
+   boom (free hub, 3 rpm, deploying at t = 3 s), random state.  CPU time of the process (time.process_time:
+   on a shared machine the wall clock also counts the time other processes hold the core), best of 5
+   repeats, numpy and compiled alternated in each repeat.
 2. The 10-element section-4 run (0-10 s, no heat, free hub at 3 rpm, adaptive steps, the bench_section4
-   settings), both ways, alternated twice in this process: wall time per accepted sub-step, and the part of it
-   spent in the problem-side calls (timed by wrapping them on the problem instance: ~0.2 us per call added to
-   both).
+   settings), both ways, alternated twice in this process: wall and CPU time per accepted sub-step, and the CPU
+   time spent in the problem-side calls (timed by wrapping them on the problem instance: ~0.5 us per call
+   added to both).
 3. (``fmu``) The structural FMU as build_fmus.py builds it (10 elements), hosted by fmpy in a fresh process:
    instantiate + exitInitializationMode + one doStep with an empty BOOMSIM_CACHE (the first-ever run on a
    machine: it compiles), then again in a new process with that cache (warm), and once with BOOMSIM_NUMBA=0;
@@ -59,6 +60,7 @@ def per_call(n, repeats=5):
         "mass_product": lambda p: p.mass_product(a, t),
         "constraint_residual": lambda p: p.constraint_residual(q, t, lam),
         "saddle_values": lambda p: p.saddle_values(q, v, lam, t, 1e3, 1.0, 1.0),
+        "newton_residual": lambda p: p.newton_residual(q, v, a, lam, t),
     }
     best = {(name, way): np.inf for name in calls for way in models}
     for m in models.values():
@@ -69,16 +71,16 @@ def per_call(n, repeats=5):
                 p = m.problem
                 call(p)
                 reps = max(20, int(20000 / n)) if name != "saddle_values" else max(10, int(2000 / n))
-                t0 = time.perf_counter()
+                t0 = time.process_time()
                 for _ in range(reps):
                     call(p)
-                best[name, way] = min(best[name, way], (time.perf_counter() - t0) / reps)
+                best[name, way] = min(best[name, way], (time.process_time() - t0) / reps)
     return best
 
 
 def _timed_problem(problem, totals):
     """Wrap the problem's Newton-side calls on the instance, adding their wall time to ``totals``."""
-    perf = time.perf_counter
+    perf = time.process_time
     for name in CALLS:
         inner = getattr(problem, name)
 
@@ -100,14 +102,14 @@ def run(compiled, t_end=10.0, output_step=0.04):
     n = cfg.elements
     inputs = StructuralInputs(T0=np.full(n + 1, 290.0), T1=np.zeros(n + 1), T2=np.zeros(n + 1))
     steps = iters = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(1, int(round(t_end / output_step)) + 1):
         state = model.advance(state, k * output_step, inputs)
         steps += state.steps
         iters += state.newton_iterations
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     tip = model.outputs(state)["tip_deflection_z"]
-    return wall, steps, iters, totals, tip
+    return wall, cpu, steps, iters, totals, tip
 
 
 FMU_HOST = r'''
@@ -178,8 +180,9 @@ def main():
     print(status.message, flush=True)
     if status.module is None:
         return
-    print("\n1. problem-side calls, us per call (numpy / compiled = ratio); heated section-4 boom at t = 3 s")
-    print(f"{'n':>4}  " + "  ".join(f"{c:>28}" for c in CALLS) + f"  {'iteration (f+Ma+Phi)':>28}")
+    print("\n1. problem-side calls, CPU us per call (numpy / compiled = ratio); heated section-4 boom at t = 3 s")
+    print(f"{'n':>4}  " + "  ".join(f"{c:>28}" for c in CALLS) + f"  {'iteration (f+Ma+Phi)':>28}"
+          f"  {'fused newton_residual':>28}")
     for n in (5, 10, 20, 40, 80):
         b = per_call(n)
         cells = []
@@ -187,17 +190,20 @@ def main():
             cells.append(f"{1e6 * b[c, 'numpy']:8.1f} / {1e6 * b[c, 'compiled']:7.1f} = {b[c, 'numpy'] / b[c, 'compiled']:5.1f}x")
         it = {w: sum(b[c, w] for c in CALLS[:3]) for w in ("numpy", "compiled")}
         cells.append(f"{1e6 * it['numpy']:8.1f} / {1e6 * it['compiled']:7.1f} = {it['numpy'] / it['compiled']:5.1f}x")
+        fu = "newton_residual"
+        cells.append(f"{1e6 * b[fu, 'numpy']:8.1f} / {1e6 * b[fu, 'compiled']:7.1f} = "
+                     f"{b[fu, 'numpy'] / b[fu, 'compiled']:5.1f}x")
         print(f"{n:>4}  " + "  ".join(f"{x:>28}" for x in cells), flush=True)
 
     print("\n2. section 4, 10 elements, 0-10 s, no heat, free hub 3 rpm, adaptive 1e-6 m, h <= 0.01 s")
     for rep in range(2):
         for compiled in (False, True):
-            wall, steps, iters, totals, tip = run(compiled)
+            wall, cpu, steps, iters, totals, tip = run(compiled)
             side = sum(totals.values())
             split = ", ".join(f"{c} {1e6 * totals[c] / steps:.0f}" for c in CALLS)
-            print(f"  {'compiled' if compiled else 'numpy   '} run {rep + 1}: wall {wall:.2f} s, {steps} steps, "
-                  f"{iters} Newton iterations, {1e6 * wall / steps:.0f} us/step, of which problem side "
-                  f"{1e6 * side / steps:.0f} us/step ({split}); tip z at 10 s {tip:.9e} m", flush=True)
+            print(f"  {'compiled' if compiled else 'numpy   '} run {rep + 1}: wall {wall:.2f} s, CPU {cpu:.2f} s, "
+                  f"{steps} steps, {iters} Newton iterations; CPU {1e6 * cpu / steps:.0f} us/step, of which "
+                  f"problem side {1e6 * side / steps:.0f} us/step ({split}); tip z at 10 s {tip:.9e} m", flush=True)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ Newton iteration or a trajectory can see (the integrator's residual test is 1e-6
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -73,7 +74,7 @@ def test_element_forces_and_tangent_match_numpy(kernels, section, strain, l):
     rng = np.random.default_rng(11)
     Kg, K0, M8, T8 = np.zeros((28, 36)), np.zeros(36), np.zeros((8, 8)), np.zeros((3, n, 8, 8))
     kernels.update_time(d["Kg"], d["K0"], l, 0.0, 0.0, False, d["S_sec"], d["l_power"], d["Mxi"], d["phipsi"],
-                        d["phiddot"], False, np.zeros((1, n, 8, 8)), Kg, K0, M8, T8)
+                        d["phiddot"], False, np.zeros((1, n, 8, 8)), Kg, K0, M8, T8, np.zeros((8, 8)))
     A = np.zeros(d["Ak"].shape[1:])
     kernels.update_rows(d["Ak"], l, A)
     for amplitude in (1e-3, 3e-2):
@@ -144,6 +145,27 @@ def test_problem_side_matches_numpy(section, strain, hub, deployment, t):
         S_ref, diag_ref = pn.saddle_values(q, v, lam, t, cM, cC, cK)
         assert _rel(S, S_ref) < REL_TOL
         assert _rel(diag, diag_ref) < REL_TOL
+
+
+@pytest.mark.parametrize("section, strain, hub, deployment, t", PROBLEM_CASES[:3])
+def test_outputs_match_numpy(section, strain, hub, deployment, t):
+    """BoomStructure.outputs on the compiled path (kinetic energy with the moving-mesh terms, strain energy) against
+    the numpy path (kinetic_energy, AncfBeamElements.strain_energy) at a random state; every other output equal."""
+    cfg = StructuralConfig(elements=7, section=section, bending_strain=strain, hub=hub, deployment=deployment,
+                           spin_rate=SPIN_3RPM, thermal_loads=True)
+    compiled, reference, rng = _problem_pair(cfg)
+    inputs = reference.problem.inputs
+    start = reference.initial_state()
+    reference.problem.inputs = inputs
+    q = _random_state(reference, rng, 1e-2)
+    state = dataclasses.replace(start, alpha=dataclasses.replace(start.alpha, t=t, q=q, v=rng.standard_normal(q.size)))
+    out, out_ref = compiled.outputs(state), reference.outputs(state)
+    assert out.keys() == out_ref.keys()
+    for key in out:
+        if key in ("kinetic_energy", "strain_energy"):
+            assert abs(out[key] - out_ref[key]) <= REL_TOL * abs(out_ref[key]), key
+        else:
+            np.testing.assert_array_equal(out[key], out_ref[key], err_msg=key)
 
 
 def test_thermal_matrix_follows_the_inputs_and_the_length():

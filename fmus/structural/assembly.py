@@ -234,7 +234,9 @@ class _CompiledPath:
         d = model.elements.compiled_data()
         self.Ak, self.sgn, self.Kg_parts, self.K0_parts = d["Ak"], d["sgn"], d["Kg"], d["K0"]
         self.S_sec, self.l_power, self.Mxi = d["S_sec"], d["l_power"], d["Mxi"]
-        self.phipsi, self.phiddot = d["phipsi"], d["phiddot"]
+        self.phipsi, self.phiddot, self.psipsi = d["phipsi"], d["phiddot"], d["psipsi"]
+        self.c = d["c"]
+        self.F = np.zeros((8, 8))
         self.Kg, self.K0 = np.zeros(self.Kg_parts.shape[1:]), np.zeros(self.K0_parts.shape[1:])
         self.A = np.zeros(self.Ak.shape[1:])
         self.M8 = np.zeros((8, 8))
@@ -281,11 +283,18 @@ class _CompiledPath:
             l = ancf_beam._check_length(l)
             self.k.update_time(self.Kg_parts, self.K0_parts, l, float(l_d / l), float(l_dd / l), inertia, self.S_sec,
                                self.l_power, self.Mxi, self.phipsi, self.phiddot, self.thermal, self.KT_parts,
-                               self.Kg, self.K0, self.M8, self.T8)
+                               self.Kg, self.K0, self.M8, self.T8, self.F)
             self._state = (l, l_d, l_dd)
         value = (float(l), inertia)
         self._t = (t, value)
         return value
+
+    def energies(self, q, v, t, problem):
+        """(kinetic energy of the boom without the tip mass, strain energy) at (q, v, t) [J]."""
+        l, _ = self.at(t, problem)
+        l_d = self._state[1]
+        return self.k.boom_energies(q, v, self.off, self.n, l, self.rows(l), self.c, self.sgn, self.M8, self.F,
+                                    self.psipsi, self.T8[1], float(l_d / l), self.moving and l_d != 0.0)
 
     def rows(self, l):
         """The row matrices A at l (for the tangent), rebuilt only when l changed since the last tangent."""
@@ -1090,6 +1099,11 @@ class BoomStructure:
         angle_unsigned, angle_planar = rigid_hub._attitude_kernel(A[:, 2])
         angle = angle_planar if c.spin_rate == 0.0 else angle_unsigned
         Phi = self.constraint_values(a.q, a.t)
+        if self.problem.compiled:
+            T_boom, U = self.problem._nb.energies(a.q, a.v, a.t, self.problem)
+            T = self._kinetic_energy_rest(state, float(T_boom))
+        else:
+            T, U = self.kinetic_energy(state), float(self.elements.strain_energy(self.mesh.gather(qb), L / n))
         return {
             "rz": nodes[:, 3].copy(),
             "tip_deflection_y": float(d[1]),
@@ -1100,8 +1114,8 @@ class BoomStructure:
             "hub_spin_rate": float(qh_d[6:9] @ qh[9:12]),
             "boom_length": float(L),
             "boom_length_rate": float(L_d),
-            "kinetic_energy": self.kinetic_energy(state),
-            "strain_energy": float(self.elements.strain_energy(self.mesh.gather(qb), L / n)),
+            "kinetic_energy": T,
+            "strain_energy": U,
             "constraint_residual": float(np.max(np.abs(Phi))),
             "newton_iterations": int(state.newton_iterations),
             "rejected_steps": int(state.rejected_steps),
@@ -1135,6 +1149,13 @@ class BoomStructure:
             G1 = 0.5 * d["C8"]                # G1 = C_e / 2 (exactly: C8 = 2 (l_dot/l) F phipsi)
             G2 = self.elements.velocity_matrices(l, l_d, scalar=True)[1]
             T += float(np.sum(Ed * (G1 @ E))) + 0.5 * float(np.sum(E * (G2 @ E)))
+        return self._kinetic_energy_rest(state, T)
+
+    def _kinetic_energy_rest(self, state, T):
+        """T plus the kinetic energy of the tip mass and (free) hub [J]."""
+        c = self.config
+        n = c.elements
+        vb = state.alpha.v[self.beam_slice]
         T += 0.5 * c.tip_mass * float(vb[12 * n:12 * n + 3] @ vb[12 * n:12 * n + 3])
         if self.hub_free:       # a clamped or spin-driven hub is driven, not part of the dynamic system
             qh, qh_d = self.hub_coordinates(state)

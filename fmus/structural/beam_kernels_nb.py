@@ -22,11 +22,11 @@ from numba import njit
 
 @njit(cache=True)
 def update_time(Kg_parts, K0_parts, l, a_rate, b_rate, inertia, S_sec, l_power, Mxi, phipsi, phiddot, thermal,
-                KT_parts, Kg, K0, M8, T8):
+                KT_parts, Kg, K0, M8, T8, F):
     """Everything that depends on the time alone (through l, l_dot / l, l_ddot / l), written into the buffers.
 
     Kg = sum_m Kg_m / l^m, K0 = sum_m K0_m / l^m (the residual's reduced elastic map, AncfBeamElements.
-    compiled_data); M8 = F Mxi with the section factor F = l rho int c_a c_b dA (Eq. 17); T8[0] = KT =
+    compiled_data); F = l rho int c_a c_b dA, the section factor, and M8 = F Mxi (Eq. 17); T8[0] = KT =
     l B_0 + B_1 + B_2 / l if ``thermal`` (ancf_beam.thermal_matrix_at); if ``inertia``, T8[1] = C8 =
     2 (l_dot/l) F phipsi and T8[2] = Kin = F ((l_dot/l)^2 phiddot + (l_ddot/l) phipsi) per element (Eqs. 18-19,
     ancf_beam.inertia_matrices).
@@ -49,7 +49,6 @@ def update_time(Kg_parts, K0_parts, l, a_rate, b_rate, inertia, S_sec, l_power, 
     lp = np.empty(8)
     for a in range(8):
         lp[a] = l ** l_power[a]
-    F = np.empty((8, 8))
     for a in range(8):
         for b in range(8):
             F[a, b] = l * (S_sec[a, b] * (lp[a] * lp[b]))
@@ -313,6 +312,48 @@ def newton_residual(q, v, acc, lam, qh, off, l, Kg, K0, thermal, inertia, M8, T8
 
 
 @njit(cache=True)
+def boom_energies(q, v, off, n, l, A, c, sgn, M8, F, psipsi, C8, a_rate, mesh_moving):
+    """(kinetic energy of the boom, strain energy U) at (q, v) (BoomStructure.kinetic_energy's boom part,
+    AncfBeamElements.strain_energy).
+
+    T = 1/2 qd^T M qd (+ qd^T G1 q + 1/2 q^T G2 q with G1 = C8 / 2, G2 = (l_dot/l)^2 F psipsi if
+    ``mesh_moving``); U = l/2 sum_r sgn_r sigma_r^2 with the row matrices A at l (update_rows).
+    """
+    T = 0.0
+    E = np.empty((n, 8, 3))
+    for j in range(n):
+        base = off + 12 * j
+        for a in range(8):
+            for i in range(3):
+                s = 0.0
+                for b in range(8):
+                    s += M8[a, b] * v[base + 3 * b + i]
+                T += 0.5 * v[base + 3 * a + i] * s
+        if mesh_moving:
+            for a in range(8):
+                for b in range(8):
+                    g1 = 0.5 * C8[j, a, b]
+                    g2 = a_rate * a_rate * F[a, b] * psipsi[j, a, b]
+                    for i in range(3):
+                        T += (g1 * v[base + 3 * a + i] + 0.5 * g2 * q[base + 3 * a + i]) * q[base + 3 * b + i]
+    _local_nodes(q, off, n, E)
+    G = np.empty((n, 64))
+    for j in range(n):
+        for a in range(8):
+            for b in range(a, 8):
+                s = E[j, a, 0] * E[j, b, 0] + E[j, a, 1] * E[j, b, 1] + E[j, a, 2] * E[j, b, 2]
+                G[j, 8 * a + b] = s
+                G[j, 8 * b + a] = s
+    S = np.dot(G, A.T)
+    U = 0.0
+    for j in range(n):
+        for r in range(S.shape[1]):
+            sig = 0.5 * S[j, r] - c[r]
+            U += sgn[r] * sig * sig
+    return T, 0.5 * l * U
+
+
+@njit(cache=True)
 def saddle_values(q, off, l, Kg, K0, A, sgn, thermal, inertia, M8, T8, cM, cC, cK, qh, nb0, lam, H_rows, H_cols,
                   H_vals, form_b, hessian_nonzero, width, G_nonzero, fixed_mass_values, slot, nnz, diag_slots):
     """(values on the saddle pattern, diag S) of assembly._BoomProblem.saddle_values, in one call.
@@ -385,11 +426,12 @@ def warm_up():
     per_element = np.zeros((n, 8, 8))
     T8 = np.zeros((3, n, 8, 8))
     update_time(np.zeros((5, 28, 36)), np.zeros((3, 36)), 0.5, 0.1, 0.0, True, eye8, l_power, eye8, per_element,
-                per_element, True, np.zeros((3, n, 8, 8)), Kg, K0, M8, T8)
+                per_element, True, np.zeros((3, n, 8, 8)), Kg, K0, M8, T8, np.zeros((8, 8)))
     update_rows(Ak, 0.5, A)
     q, v = np.linspace(0.0, 1.0, nc), np.zeros(nc)
     beam_forces(q, v, off, 0.5, Kg, K0, True, True, T8, off, np.zeros(3), nc)
     element_forces(q, off, n, 0.5, Kg, K0, A, sgn, True)
+    boom_energies(q, v, off, n, 0.5, A, np.zeros(rows), sgn, M8, eye8, per_element, per_element, 0.1, True)
     idx, vals = np.zeros(1, dtype=np.int64), np.zeros(1)
     form_b, lam = np.zeros((mc, 24)), np.zeros(mc)
     constraint_residual(q, q[:12], off, lam, idx, idx, vals, form_b, np.zeros(mc), 24, nc)
