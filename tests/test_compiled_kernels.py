@@ -35,6 +35,8 @@ CASES = [(section, strain) for section in ("tube", "rectangle") for strain in ("
 
 @pytest.fixture(scope="module")
 def kernels():
+    if os.environ.get(jit_cache.DISABLE_VARIABLE, "1").strip() == "0":
+        pytest.skip(f"{jit_cache.DISABLE_VARIABLE}=0: the suite runs on the numpy kernels")
     loaded = assembly.load_kernels()
     if loaded.module is None:       # numba is a dependency: not having it here is a broken environment
         pytest.fail(f"the compiled kernel did not load: {loaded.message}")
@@ -111,7 +113,7 @@ PROBLEM_CASES = [
 
 
 @pytest.mark.parametrize("section, strain, hub, deployment, t", PROBLEM_CASES)
-def test_problem_side_matches_numpy(section, strain, hub, deployment, t):
+def test_problem_side_matches_numpy(kernels, section, strain, hub, deployment, t):
     """forces, mass_product, constraint_residual and saddle_values of _BoomProblem (the calls the Newton iteration
     makes) with thermal loads Q_T (Eq. 28), tip force and hub torque, at random states and multipliers;
     reference: the same problem on the numpy path (compiled=False)."""
@@ -148,7 +150,7 @@ def test_problem_side_matches_numpy(section, strain, hub, deployment, t):
 
 
 @pytest.mark.parametrize("section, strain, hub, deployment, t", PROBLEM_CASES[:3])
-def test_outputs_match_numpy(section, strain, hub, deployment, t):
+def test_outputs_match_numpy(kernels, section, strain, hub, deployment, t):
     """BoomStructure.outputs on the compiled path (kinetic energy with the moving-mesh terms, strain energy) against
     the numpy path (kinetic_energy, AncfBeamElements.strain_energy) at a random state; every other output equal."""
     cfg = StructuralConfig(elements=7, section=section, bending_strain=strain, hub=hub, deployment=deployment,
@@ -168,7 +170,7 @@ def test_outputs_match_numpy(section, strain, hub, deployment, t):
             np.testing.assert_array_equal(out[key], out_ref[key], err_msg=key)
 
 
-def test_thermal_matrix_follows_the_inputs_and_the_length():
+def test_thermal_matrix_follows_the_inputs_and_the_length(kernels):
     """The compiled path's buffers are refreshed when the temperatures change (new inputs) and at every new
     length: forces at a second set of temperatures and a later time match the numpy reference."""
     cfg = StructuralConfig(elements=5, hub="clamped", thermal_loads=True)
@@ -201,7 +203,7 @@ def _section4_history(model, t_end=10.0, output_step=0.04):
     return np.array(tips)
 
 
-def test_section4_trajectory_matches_the_numpy_path(monkeypatch):
+def test_section4_trajectory_matches_the_numpy_path(kernels, monkeypatch):
     """10 s of the section-4 deployment (10 elements, free hub at 3 rpm, adaptive steps) with thermal loads: the
     tip deflection history on the compiled path within 1e-9 of its peak of the BOOMSIM_NUMBA=0 path's
     (reference: that numpy run; measured difference 2.7e-11 of the peak)."""

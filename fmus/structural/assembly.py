@@ -17,6 +17,11 @@ tip deflection in the hub's z direction by a static pre-solve (a tip force found
 the start carries no spurious axial strain.  The deflected shape is at rest in space (the convention of the
 section-3 reference model): nodes that move through it with the mesh get the velocity x_dot_k d(q_k)/dx.  An
 initial spin rate turns everything rigidly about the hub axis through the hub centre (THEORY_NOTES (d)).
+
+Compiled path: with numba, the Newton iteration's problem side (forces, M a, the constraint residual, the
+iteration-matrix values) and the output energies run in beam_kernels_nb, loaded through jit_cache (one compile per
+machine); the numpy methods here stay the reference and the fallback (BoomStructure(compiled=False), no numba,
+BOOMSIM_NUMBA=0).  fmus/structural/README.md has the measured speeds.
 """
 from __future__ import annotations
 
@@ -309,7 +314,9 @@ class _BoomProblem:
 
     Besides the protocol it offers the integrator's fast path (no scipy.sparse object per Newton iteration):
     ``mass_product`` (M a), ``constraint_residual`` (Phi, Phi_q^T lam), and ``saddle_values`` with
-    ``saddle_layout`` (the iteration matrix as values on a fixed, banded-orderable pattern).
+    ``saddle_layout`` (the iteration matrix as values on a fixed, banded-orderable pattern), and
+    ``newton_residual`` (those three with the forces in one call).  Given ``kernels`` (beam_kernels_nb), these are
+    bound to one compiled call each (``compiled`` is True); the numpy methods are the reference.
     """
 
     def __init__(self, model: "BoomStructure", kernels=None):

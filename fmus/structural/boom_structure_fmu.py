@@ -116,13 +116,16 @@ class BoomStructureFmu(support.BoomFmuBase):
     NOT_EXPOSED = frozenset()
 
     def _make_model(self, par):
+        # bad values raise here, before anything is logged: with a log line from the same call, the host saw
+        # "unknown error" instead of the ValueError's text (pythonfmu 0.7.0; test_fmus' bad-values cases)
+        config = assembly.StructuralConfig(**self.config_kwargs(par))
         # the compiled kernel (jit_cache: one compile per machine, logged while it runs); numpy where it cannot
         # be had, with one warning per instance saying why
         kernels = assembly.load_kernels(announce=self.log)
         if kernels.module is None and not getattr(self, "_kernel_warned", False):
             self._kernel_warned = True
             self.log(f"{self.MODEL_NAME}: {kernels.message}", support.Fmi2Status.warning)
-        return assembly.BoomStructure(assembly.StructuralConfig(**self.config_kwargs(par)))
+        return assembly.BoomStructure(config)
 
     def _kernel_inputs(self, inputs):
         return assembly.StructuralInputs(T0=inputs["T0"], T1=inputs["T1"], T2=inputs["T2"],
