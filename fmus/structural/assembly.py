@@ -40,7 +40,7 @@ from fmus.structural.generalized_alpha import (AlphaState, GeneralizedAlpha, New
 HUB_MODES = ("clamped", "free", "spin-driven")
 KERNEL_MODULE = "beam_kernels_nb"   # the compiled problem side, loaded through jit_cache
 KERNEL_LABEL = "structural kernel"
-KERNEL_COMPILE_SECONDS = 15.0       # first-ever compile of beam_kernels_nb: 8-17 s measured (2 shared cores)
+KERNEL_COMPILE_SECONDS = 25.0       # first-ever compile of beam_kernels_nb: 17-34 s measured (2 shared cores)
 ROOT_JOINTS = ("paper", "clamped-section")
 SPIN_STARTS = ("rigid", "steady")
 SECTIONS = ("tube", "rectangle")
