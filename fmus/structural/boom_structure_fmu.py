@@ -27,7 +27,7 @@ except ModuleNotFoundError as err:
     from fmus import fmu_support as support
 from pythonfmu import DefaultExperiment
 
-from fmus.structural import assembly
+from fmus.structural import assembly, saddle_solvers
 
 P = support.parameter
 Input, Output = support.Input, support.Output
@@ -127,6 +127,7 @@ class BoomStructureFmu(support.BoomFmuBase):
         # the compiled kernel (jit_cache: one compile per machine, logged while it runs); numpy where it cannot
         # be had, with one warning per instance saying why
         kernels = assembly.load_kernels(announce=self.log)
+        saddle_solvers.kernels(announce=self.log)     # the integrator's banded LU, announced the same way
         if kernels.module is None and not getattr(self, "_kernel_warned", False):
             self._kernel_warned = True
             self.log(f"{self.MODEL_NAME}: {kernels.message}", support.Fmi2Status.warning)

@@ -26,7 +26,8 @@ EXPECTED_COMPILE_SECONDS = 8        # first-ever compile of KERNEL_MODULE, measu
 
 def kernels(announce=None):
     """The compiled kernel module, or None (numba missing, BOOMSIM_NUMBA=0, or the kernels failed to load)."""
-    return jit_cache.load(KERNEL_MODULE, announce, EXPECTED_COMPILE_SECONDS).module
+    return jit_cache.load(KERNEL_MODULE, announce, EXPECTED_COMPILE_SECONDS,
+                          label="structural integrator kernel").module
 
 
 class NewtonFailure(RuntimeError):
