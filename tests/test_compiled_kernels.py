@@ -232,6 +232,8 @@ from fmus.structural.boom_structure_fmu import BoomStructureFmu
 model = BoomStructure(StructuralConfig(elements=3))
 state = model.advance(model.initial_state(), 0.05, model._neutral_inputs())
 fmu = BoomStructureFmu(instance_name="fallback", elements=3)
+fmu.setup_experiment(0.0)                # the FMI 2.0 life cycle the FMU base class enforces
+fmu.enter_initialization_mode()
 fmu.exit_initialization_mode()
 fmu.do_step(0.0, 0.02)
 print(json.dumps({"compiled": model.problem.compiled, "message": model.kernel_status.message,
