@@ -8,6 +8,8 @@ Each FMU ships, as pythonfmu project files in ``resources/``:
 - its wrapper script (a module name unique to this FMU, e.g. ``boom_thermal_fmu.py``);
 - ``fmus/fmu_support.py`` under the per-FMU name ``<script>_support.py``. Two pythonfmu FMUs in one process
   share any top-level module name, and the copy imported first wins;
+- the parameter table ``fmus/parameters.toml`` and its reader ``fmus/parameter_table.py`` (as
+  ``<script>_table.py``): the FMU's parameters, defaults and ranges come from it;
 - the kernel package it needs, ``fmus/structural/*.py`` or ``fmus/thermal/*.py`` (wrapper scripts excluded).
   There is **no** ``fmus/__init__.py``, so ``fmus`` stays a namespace package, and two FMUs loaded in one process
   merge ``fmus.structural`` and ``fmus.thermal``;
@@ -29,6 +31,12 @@ incomplete. ``<Outputs>`` lists every output with ``dependencies=""``: in co-sim
 a step depends on the inputs only through the state, so there is no direct feedthrough. ``<InitialUnknowns>``
 lists every output, depending on the parameters and on no input. The initial outputs come from
 ``initial_state()`` of a kernel built from the parameters.
+
+The same pass declares what pythonfmu's ``Real`` cannot: ``unit``, ``min``, ``max`` and ``nominal`` of every
+parameter from its row of ``parameters.toml`` (``min``/``max`` are inclusive in FMI; an exclusive bound such as
+``> 0`` is written as ``min="0"`` and the FMU itself refuses 0), and the ``unit`` of every input and output (the
+``[unit]`` that ends its description), each unit declared in ``<UnitDefinitions>`` with its SI base-unit
+exponents where known (FMI 2.0.4, section 2.2.2).
 
 ``build_all`` runs the build in a child process. pythonfmu imports the wrapper scripts and the kernels at build
 time and leaves them in ``sys.modules`` and ``sys.path``. A caller that later loads the FMUs in its own process
@@ -52,6 +60,8 @@ REPO = Path(__file__).resolve().parent
 DEFAULT_OUT = REPO / "build" / "fmus"
 DEFAULT_ELEMENTS = 10
 SUPPORT_SOURCE = REPO / "fmus" / "fmu_support.py"
+TABLE_SOURCE = REPO / "fmus" / "parameter_table.py"    # shipped as <script>_table.py (fmu_support imports it)
+TABLE_DATA = REPO / "fmus" / "parameters.toml"         # the parameter table, shipped as is
 BOOT_SOURCE = REPO / "fmus" / "fmu_boot.py"
 PYTHON_RECORD = "boomsim_python.json"             # fmu_boot.RECORD_FILE
 PYTHON_QUERY = r"""
@@ -93,7 +103,7 @@ def kernel_files(subpackage: str) -> list[Path]:
 
 def source_files() -> list[Path]:
     """Every file whose content goes into an FMU, plus this build script."""
-    files = {SUPPORT_SOURCE, BOOT_SOURCE, Path(__file__).resolve()}
+    files = {SUPPORT_SOURCE, TABLE_SOURCE, TABLE_DATA, BOOT_SOURCE, Path(__file__).resolve()}
     for script, sub in FMUS.values():
         files.add(REPO / script)
         files.update(kernel_files(sub))
@@ -264,6 +274,10 @@ def _build_one(name: str, elements: int, out_dir: Path, digest: str, target: dic
         shutil.copy2(SUPPORT_SOURCE, support)
         boot = stage / f"{script.stem}_boot.py"
         shutil.copy2(BOOT_SOURCE, boot)
+        table_module = stage / f"{script.stem}_table.py"
+        shutil.copy2(TABLE_SOURCE, table_module)
+        table_data = stage / TABLE_DATA.name
+        shutil.copy2(TABLE_DATA, table_data)
         record = stage / PYTHON_RECORD
         record.write_text(json.dumps(target, indent=2), encoding="utf-8")
         (stage / "requirements.txt").write_text(REQUIREMENTS, encoding="utf-8")
@@ -278,7 +292,8 @@ def _build_one(name: str, elements: int, out_dir: Path, digest: str, target: dic
         (stage / "boomsim_build.json").write_text(json.dumps(info, indent=2), encoding="utf-8")
         built = FmuBuilder.build_FMU(
             script, dest=Path(tmp) / f"{name}.fmu",
-            project_files=[stage / "fmus", support, boot, record, stage / "requirements.txt",
+            project_files=[stage / "fmus", support, boot, table_module, table_data, record,
+                           stage / "requirements.txt",
                            stage / "boomsim_build.json"],
             canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         final = out_dir / f"{name}.fmu"
@@ -288,8 +303,63 @@ def _build_one(name: str, elements: int, out_dir: Path, digest: str, target: dic
     return final
 
 
+#: Units as FMI 2.0 <BaseUnit> exponents (and factor to SI), for the units the tables use; others get no BaseUnit.
+BASE_UNITS: dict[str, dict[str, str]] = {
+    "m": {"m": "1"}, "kg": {"kg": "1"}, "s": {"s": "1"}, "K": {"K": "1"}, "1/K": {"K": "-1"},
+    "Pa": {"kg": "1", "m": "-1", "s": "-2"}, "kg/m3": {"kg": "1", "m": "-3"},
+    "J/(kg K)": {"m": "2", "s": "-2", "K": "-1"}, "W/(m K)": {"kg": "1", "m": "1", "s": "-3", "K": "-1"},
+    "W/m2": {"kg": "1", "s": "-3"}, "m/s": {"m": "1", "s": "-1"}, "m/s2": {"m": "1", "s": "-2"},
+    "N": {"kg": "1", "m": "1", "s": "-2"}, "N m": {"kg": "1", "m": "2", "s": "-2"},
+    "J": {"kg": "1", "m": "2", "s": "-2"}, "deg": {"rad": "1", "factor": repr(3.141592653589793 / 180.0)},
+    "rpm": {"rad": "1", "s": "-1", "factor": repr(2.0 * 3.141592653589793 / 60.0)},
+}
+NO_UNIT = ("", "-", "1")        # dimensionless: no unit attribute
+
+
+def _declare_units_and_ranges(root: ET.Element) -> None:
+    """Add unit / min / max / nominal to the ScalarVariables (see the module docstring) and <UnitDefinitions>."""
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
+    from fmus import parameter_table
+    used = []
+    for v in root.find("ModelVariables").findall("ScalarVariable"):
+        typed = next(iter(v), None)
+        if typed is None or typed.tag not in ("Real", "Integer"):
+            continue
+        row = parameter_table.ROWS.get(v.get("name")) if v.get("causality") == "parameter" else None
+        if row is not None:
+            unit = row.unit
+            for attr, bound in (("min", row.minimum), ("max", row.maximum)):
+                if bound is not None:
+                    typed.set(attr, repr(float(bound)) if typed.tag == "Real" else str(int(bound)))
+            if row.nominal is not None and typed.tag == "Real":
+                typed.set("nominal", repr(float(row.nominal)))
+        else:
+            described = (v.get("description") or "").rstrip()
+            unit = described[described.rindex("[") + 1:-1] if described.endswith("]") and "[" in described else ""
+        if typed.tag == "Real" and unit not in NO_UNIT:   # FMI 2.0: Integer has no unit attribute
+            typed.set("unit", unit)
+            if unit not in used:
+                used.append(unit)
+    old = root.find("UnitDefinitions")
+    if old is not None:
+        root.remove(old)
+    if not used:
+        return
+    units = ET.Element("UnitDefinitions")
+    for unit in used:
+        node = ET.SubElement(units, "Unit", name=unit)
+        if unit in BASE_UNITS:
+            ET.SubElement(node, "BaseUnit", BASE_UNITS[unit])
+    # Schema order: ModelExchange, CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+    children = list(root)
+    after = [i for i, c in enumerate(children) if c.tag in ("ModelExchange", "CoSimulation")]
+    root.insert(after[-1] + 1 if after else 0, units)
+
+
 def _write_with_model_structure(src: Path, dst: Path, target: dict | None = None) -> None:
-    """Copy the FMU zip, replacing ``<ModelStructure>`` in modelDescription.xml (see the module docstring).
+    """Copy the FMU zip, replacing ``<ModelStructure>`` in modelDescription.xml and declaring units and ranges
+    (``_declare_units_and_ranges``; see the module docstring).
 
     With a ``target`` (``target_python``) that has a shared libpython, the Linux binary is linked to it
     (``link_libpython``)."""
@@ -310,6 +380,7 @@ def _write_with_model_structure(src: Path, dst: Path, target: dict | None = None
             deps = " ".join(map(str, parameters))
             for i in outputs:
                 ET.SubElement(node, "Unknown", index=str(i), dependencies=deps)
+        _declare_units_and_ranges(root)
         ET.indent(root, space="  ")
         xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
         with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:

@@ -66,10 +66,16 @@ import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
+# The parameter table (parameters.toml) and its rules. In the repository: fmus.parameter_table; inside an FMU,
+# build_fmus.py ships it as <script>_table.py next to this module (<script>_support.py), a name of its own.
+if "." in __name__:
+    from fmus import parameter_table as table
+else:
+    table = importlib.import_module(__name__.removesuffix("_support") + "_table")
+
 BUILD_INFO_FILE = "boomsim_build.json"   # written into resources/ by build_fmus.py
-DEFAULT_ELEMENTS = 10                    # paper: 10 elements for Figs. 3, 4 and section 4
-MAX_ELEMENTS = 200                       # 5x the 40-element convergence studies; one 0.04 s step of the default
-                                         # scene costs ~1 s at 200 elements, 41 s at 1000 (build 4 s, first step)
+DEFAULT_ELEMENTS = table.ROWS["boom.elements"].default     # paper: 10 elements for Figs. 3, 4 and section 4
+MAX_ELEMENTS = table.ROWS["boom.elements"].maximum         # why 200: the row's description
 STATE_FORMAT = 1                         # bump when the layout of the saved FMU state changes
 TIME_TOL = 1e-9                          # relative mismatch allowed between the host's time and the state's time
 
@@ -111,8 +117,8 @@ class Parameter:
     ``field`` names the kernel config field that receives ``to_kernel(value)``. ``field=None`` means the wrapper
     uses the value itself. The FMI type follows the default (bool, int, float or str). ``choices`` restricts strings.
     Reals must be finite unless ``finite=False``, which admits +-inf but never NaN. ``minimum``/``maximum`` bound a
-    number where values outside are physically meaningless (the description says why); the scene SCHEMA holds
-    the same bounds (tests/test_misuse.py checks that they agree).
+    number where values outside are physically meaningless (the description says why). All of it comes from the
+    row of ``parameters.toml`` (``row``), which the scene SCHEMA reads too: one rule, one message.
     """
 
     name: str
@@ -123,8 +129,9 @@ class Parameter:
     to_kernel: Callable[[Any], Any] | None = None
     choices: tuple[str, ...] = ()
     finite: bool = True
-    minimum: float | None = None      # physical range (inclusive), refused by the setter naming the key
-    maximum: float | None = None
+    minimum: float | None = None      # physical range, refused by the setter naming the key (bounds inclusive
+    maximum: float | None = None      # unless row.min_open / row.max_open)
+    row: Any = None                   # the parameters.toml row (parameter_table.Row) with the rules and messages
 
 
 @dataclass(frozen=True)
@@ -155,91 +162,42 @@ class Output:
 
 RPM = 2.0 * math.pi / 60.0   # rad/s per rpm
 
-#: Every FMU parameter, keyed by its scene key. Defaults: Table 1 and sections 3-4 of the paper (Shen, Li, Liu, Hu);
-#: solver settings from THEORY_NOTES (c), (e) where the kernels do not set them. Each wrapper picks the ones its
-#: kernel uses with ``parameter(name, field=...)``, so two FMUs that share a key share its default and unit.
-CATALOGUE: dict[str, Parameter] = {p.name: p for p in (
-    Parameter("boom.elements", DEFAULT_ELEMENTS, "-", f"Number of boom elements n, 1 to {MAX_ELEMENTS}; fixed when the "
-              f"FMU is built (the convergence studies use up to 40; cost grows faster than n)",
-              minimum=1, maximum=MAX_ELEMENTS),
-    Parameter("boom.initial_length", 0.1, "m", "Boom length L(0) (section 4)"),
-    Parameter("boom.tip_mass", 1.5, "kg", "Tip mass (section 4)"),
-    Parameter("boom.initial_tip_deflection", 1.0e-3, "m", "Initial tip z-deflection in the hub frame (section 4)"),
-    Parameter("boom.section", "tube", "-", "Cross-section: 'tube' (Table 1) or 'rectangle' (section 3)",
-              choices=("tube", "rectangle")),
-    Parameter("boom.radius", 9.53e-3, "m", "Tube mid-wall radius R (Table 1)"),
-    Parameter("boom.thickness", 2.03e-4, "m", "Tube wall thickness h (Table 1)"),
-    Parameter("boom.width", 0.154, "m", "Rectangle width, y direction (section 3 beam, A = 1.4661e-3 m2)"),
-    Parameter("boom.height", 9.52e-3, "m", "Rectangle height, z direction (section 3 beam, I = 1.1073e-8 m4)"),
-    Parameter("boom.youngs_modulus", 152.18e9, "Pa", "Young's modulus E (Table 1)"),
-    Parameter("boom.poisson_ratio", 0.3, "-", "Poisson's ratio nu (Table 1)"),
-    Parameter("boom.density", 8026.0, "kg/m3", "Mass density rho (Table 1)"),
-    Parameter("boom.specific_heat", 502.0, "J/(kg K)", "Specific heat c (Table 1)"),
-    Parameter("boom.conductivity_axial", 16.6, "W/(m K)", "Axial thermal conductivity k_x (Table 1)"),
-    Parameter("boom.conductivity_circumferential", 16.6, "W/(m K)",
-              "Circumferential thermal conductivity k_phi (Table 1)"),
-    Parameter("boom.absorptivity", 0.5, "-", "Solar absorptivity alpha_s (Table 1)"),
-    Parameter("boom.emissivity", 0.13, "-", "Emissivity epsilon_T (Table 1)"),
-    Parameter("boom.expansion_coefficient", 1.69e-5, "1/K", "Thermal expansion coefficient alpha_T (Table 1)"),
-    Parameter("effects.deployment", True, "-", "Deploy the boom along the length programme of Fig. 5"),
-    Parameter("effects.hub", "free", "-", "Hub model: 'clamped', 'free' or 'spin-driven'",
-              choices=("clamped", "free", "spin-driven")),
-    Parameter("effects.heating", "coupled", "-",
-              "Heating: 'off' assembles no thermal force; 'coupled', 'one-way', 'prescribed' take T0, T1, T2 inputs",
-              choices=("off", "coupled", "one-way", "prescribed")),
-    Parameter("deployment.acceleration", 0.1, "m/s2", "Ramp acceleration of the deployment (Fig. 5)"),
-    Parameter("deployment.speed", 0.2, "m/s", "Cruise deployment speed (Fig. 5)"),
-    Parameter("deployment.final_length", 7.5, "m", "Boom length after deployment (section 4)"),
-    Parameter("hub.mass", 500.0, "kg", "Hub mass (section 4), at least 1 kg: the hub carries the boom (0.7 kg "
-              "deployed) and the 1.5 kg tip mass; a free hub much lighter than them has rigid modes so fast that the "
-              "structural steps collapse (0.01 kg exhausts the work budget of the first step)", minimum=1.0),
-    Parameter("hub.radius", 1.5, "m", "Hub radius (section 4)"),
-    Parameter("hub.height", 2.0, "m", "Hub height (section 4)"),
-    Parameter("hub.spin_rate_rpm", 0.0, "rpm", "Initial spin rate of the hub about its axis (Figs. 6-9: 0 or 3)"),
-    Parameter("hub.spin_start", "rigid", "-", "Spinning start: rigid (the unstretched boom released at the spin, the "
-              "paper's) or steady (the centrifugally stretched equilibrium; needs boom.initial_tip_deflection = 0)",
-              choices=("rigid", "steady")),
-    Parameter("heating.solar_flux", 1350.0, "W/m2", "Solar heat flux S0 (Table 1), 0 to 1e5 W/m2: 73 times the flux "
-              "at 1 au, above Mercury's perihelion (14.5 kW/m2); at 1e5 the Table 1 tube's radiative equilibrium, "
-              "(alpha_s S0 / (pi eps sigma))^(1/4), is 1212 K (413 K at 1350), past which the constant-property "
-              "model means nothing",
-              minimum=0.0, maximum=1.0e5),
-    Parameter("heating.incidence_deg", 0.0, "deg",
-              "Signed solar incidence angle beta from the -z axis (Figs. 7, 10: 0 or 80)"),
-    Parameter("heating.sun_on_time", 0.0, "s", "Time at which the sunlight switches on"),
-    Parameter("heating.initial_temperature", 290.0, "K", "Initial boom temperature (section 4)"),
-    Parameter("heating.root_temperature", 290.0, "K", "Temperature held at the hub joint, node 1 (section 2.2)"),
-    Parameter("heating.prescribed_T0", 290.0, "K", "Prescribed average temperature T0 of the prescribed FMU"),
-    Parameter("heating.prescribed_T1", 0.0, "K", "Prescribed perturbation temperature T1 of the prescribed FMU"),
-    Parameter("solver.time_step", 0.01, "s", "Generalized-alpha time step h"),
-    Parameter("solver.spectral_radius", 0.8, "-", "Generalized-alpha spectral radius at infinity rho_inf"),
-    Parameter("solver.newton_tolerance", 1.0e-10, "-", "Newton tolerance on the scaled increment"),
-    Parameter("solver.force_tolerance", 1.0e-6, "-",
-              "Newton tolerance on the residual, relative to the force level (largest inertia, elastic and "
-              "constraint force)"),
-    Parameter("solver.step_tolerance", 1.0e-6, "m",
-              "Local error per structural step (material-point displacement); the step adapts up to "
-              "solver.time_step. 0: fixed steps of solver.time_step"),
-    Parameter("solver.max_newton_iterations", 15, "-", "Newton iterations per step before the step is cut"),
-    Parameter("solver.thermal_theta", 1.4, "-", "Wilson-theta parameter of the thermal integrator"),
-    Parameter("solver.thermal_max_step", 1.0, "s", "Longest thermal sub-step"),
-    Parameter("boom.root_joint", "clamped-section", "-",
-              "Beam-hub joint: 'paper' (Eq. 30 only; the root section may shear) or 'clamped-section' (Eq. 30 plus "
-              "r_y1.u = r_z1.u = 0: an Euler-Bernoulli clamp)", choices=("paper", "clamped-section")),
-    Parameter("boom.bending_strain", "continuum", "-",
-              "Bending terms of eps_xx: 'continuum' (the paper's Eq. 21, through the linear r_y, r_z: "
-              "frequencies converge at 2nd order) or 'centreline' (curvature of the cubic centreline, transverse "
-              "shear at the nodes: shear-rigid, 4th order)", choices=("continuum", "centreline")),
-    Parameter("solver.thermal_tolerance", 0.05, "K",
-              "Largest change of T0, T1, T2 (and departure from linear extrapolation) per thermal sub-step; "
-              "inf disables the step control", finite=False),
-)}
+#: Named conversions from a scene value to kernel units (the ``convert`` entry of a parameters.toml row).
+CONVERSIONS: dict[str, Callable[[Any], Any]] = {
+    "rpm_to_rad_per_s": lambda rpm: rpm * RPM,
+    "deg_to_rad": math.radians,
+    "heating_on": lambda mode: mode != "off",      # effects.heating -> StructuralConfig.thermal_loads
+}
+
+
+def _catalogue_entry(row) -> Parameter:
+    return Parameter(row.key, row.python_type(row.default), row.unit, row.description, choices=row.choices,
+                     finite=row.finite, minimum=row.minimum, maximum=row.maximum, row=row)
+
+
+#: Every FMU parameter, keyed by its scene key, built from the one table ``parameters.toml`` (its rows: defaults
+#: from Table 1 and sections 3-4 of the paper, units, ranges, the kernel field each FMU feeds). Each wrapper
+#: picks the keys its kernel uses with ``parameters_for(model, *keys)``, so two FMUs that share a key share its
+#: default, unit and range.
+CATALOGUE: dict[str, Parameter] = {key: _catalogue_entry(row) for key, row in table.ROWS.items()}
 
 
 def parameter(name: str, field: str | None = None, to_kernel: Callable[[Any], Any] | None = None,
               **overrides) -> Parameter:
     """The catalogue entry for ``name``, routed to kernel config ``field`` (optionally converted)."""
     return replace(CATALOGUE[name], field=field, to_kernel=to_kernel, **overrides)
+
+
+def parameters_for(model: str, *names: str) -> tuple[Parameter, ...]:
+    """The catalogue entries of ``names`` (in this order: the value-reference order), each routed to the kernel
+    field that its table row gives for FMU ``model`` and converted by the row's ``convert``."""
+    out = []
+    for name in names:
+        row = table.ROWS[name]
+        if model not in row.fields:
+            raise KeyError(f"{table.TABLE_FILE}: {name} names no kernel field for {model} (fields = {row.fields})")
+        out.append(parameter(name, row.fields[model], CONVERSIONS[row.convert] if row.convert else None))
+    return tuple(out)
 
 
 def _labels(shape: tuple[int, ...]):
@@ -533,24 +491,16 @@ class BoomFmuBase(Fmi2Slave):
             value = bool(value)
         elif isinstance(p.default, int):
             value = int(value)
-            if p.name == "boom.elements" and value != self.elements:
-                raise ValueError(f"boom.elements is fixed at build time: this FMU was built for "
-                                 f"{self.elements} elements, got {value!r} (rebuild with build_fmus.py --elements)")
         elif isinstance(p.default, float):
             value = float(value)
-            if math.isnan(value) or (p.finite and not math.isfinite(value)):
-                raise ValueError(f"{p.name} must be a {'finite ' if p.finite else ''}number, got {value!r}")
         else:
             value = str(value)
-            if p.choices and value not in p.choices:
-                raise ValueError(f"{p.name} must be one of {', '.join(map(repr, p.choices))}, got {value!r}")
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            if (p.minimum is not None and value < p.minimum) or (p.maximum is not None and value > p.maximum):
-                unit = f" {p.unit}" if p.unit not in ("", "-") else ""
-                rule = " and ".join(x for x in ("" if p.minimum is None else f">= {p.minimum:g}{unit}",
-                                                "" if p.maximum is None else f"<= {p.maximum:g}{unit}") if x)
-                raise ValueError(f"{p.name} must be {rule}, got {value!r} (outside that range it is physically "
-                                 f"meaningless or too costly; see its description)")
+        problem = p.row.problem(value) if p.row is not None else None
+        if problem:                  # the table's rule, in the words the scene uses too (parameter_table.Row)
+            raise ValueError(problem)
+        if p.name == "boom.elements" and value != self.elements:
+            raise ValueError(f"boom.elements is fixed at build time: this FMU was built for "
+                             f"{self.elements} elements, got {value!r} (rebuild with build_fmus.py --elements)")
         self._par[p.name] = value
 
     def _set_input(self, name: str, idx: tuple, vname: str, value):
@@ -850,36 +800,6 @@ THERMAL_OUTPUTS = (
     Output("shadowed_nodes", "shadowed_nodes", "scalar", "-",
            "Number of nodes whose sunlit face turned away from the sun (S clamped to 0)", integer=True),
 )
-
-
-#: Scene key -> (field of tube_heat.ThermalConfig or alternatives.PrescribedConfig, conversion to kernel units).
-THERMAL_ROUTES: dict[str, tuple[str, Callable[[Any], Any] | None]] = {
-    "boom.elements": ("elements", None),
-    "boom.initial_length": ("initial_length", None),
-    "boom.radius": ("radius", None),
-    "boom.thickness": ("thickness", None),
-    "boom.density": ("density", None),
-    "boom.specific_heat": ("specific_heat", None),
-    "boom.conductivity_axial": ("conductivity_axial", None),
-    "boom.conductivity_circumferential": ("conductivity_circumferential", None),
-    "boom.absorptivity": ("absorptivity", None),
-    "boom.emissivity": ("emissivity", None),
-    "heating.solar_flux": ("solar_flux", None),
-    "heating.incidence_deg": ("incidence", math.radians),
-    "heating.sun_on_time": ("sun_on_time", None),
-    "heating.initial_temperature": ("initial_temperature", None),
-    "heating.root_temperature": ("root_temperature", None),
-    "heating.prescribed_T0": ("prescribed_T0", None),
-    "heating.prescribed_T1": ("prescribed_T1", None),
-    "solver.thermal_theta": ("theta", None),
-    "solver.thermal_max_step": ("max_time_step", None),
-    "solver.thermal_tolerance": ("temperature_tolerance", None),
-}
-
-
-def thermal_parameters(*names: str) -> tuple[Parameter, ...]:
-    """Catalogue entries for these scene keys, routed to the thermal kernel's config (THERMAL_ROUTES)."""
-    return tuple(parameter(name, *THERMAL_ROUTES[name]) for name in names)
 
 
 class ThermalFmuBase(BoomFmuBase):

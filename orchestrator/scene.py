@@ -29,22 +29,28 @@ from typing import Any, Callable, Iterable, Mapping, NamedTuple
 
 from .errors import InputError, SceneError
 
+from fmus import parameter_table
+
 COUPLING_SCHEMES = ("jacobi", "gauss-seidel", "iterative")
 INPUT_HOLDS = ("constant", "midpoint")
-HUB_MODES = ("clamped", "free", "spin-driven")
-SPIN_STARTS = ("rigid", "steady")
-HEATING_MODES = ("off", "coupled", "one-way", "prescribed")
-SECTION_SHAPES = ("tube", "rectangle")
-ROOT_JOINTS = ("paper", "clamped-section")
-BENDING_STRAINS = ("continuum", "centreline")
+
+#: The FMU parameters (every key but run.*, boom.fmu, heating.fmu): the rows of fmus/parameters.toml, the one table
+#: the FMUs read too, so that a value is refused in the same words here and by the FMU's setter.
+TABLE = parameter_table.ROWS
+HUB_MODES = TABLE["effects.hub"].choices
+SPIN_STARTS = TABLE["hub.spin_start"].choices
+HEATING_MODES = TABLE["effects.heating"].choices
+SECTION_SHAPES = TABLE["boom.section"].choices
+ROOT_JOINTS = TABLE["boom.root_joint"].choices
+BENDING_STRAINS = TABLE["boom.bending_strain"].choices
 
 # Limits that keep every accepted scene at a bounded cost (exit 2 naming the key instead of a run that never ends).
-MAX_ELEMENTS = 200              # = fmus.fmu_support.MAX_ELEMENTS (the FMU refuses more; 1000 cost 41 s per 0.04 s)
+MAX_ELEMENTS = int(TABLE["boom.elements"].maximum)          # why: the row's description
 MAX_STEPS = 10_000_000          # communication steps per run: 1e5 s at 0.01 s; results stream, memory stays flat
 MAX_WORK_PER_DO_STEP = 100_000  # = fmus.fmu_support.MAX_WORK_PER_DO_STEP: structural steps of solver.time_step
                                 # (and thermal sub-steps of solver.thermal_max_step) one communication step may need
-HUB_MASS_MIN = 1.0              # kg; = the FMU catalogue's minimum of hub.mass (why: its description)
-SOLAR_FLUX_MAX = 1.0e5          # W/m2; = the FMU catalogue's maximum of heating.solar_flux (why: its description)
+HUB_MASS_MIN = TABLE["hub.mass"].minimum                    # kg (why: the row's description)
+SOLAR_FLUX_MAX = TABLE["heating.solar_flux"].maximum        # W/m2 (why: the row's description)
 
 # Relative slack when checking that run.output_step is a whole number of communication steps:
 # both come from decimal TOML literals, so their ratio is integral up to rounding of the last bit.
@@ -70,20 +76,6 @@ def _nonneg(v):
     return math.isfinite(v) and v >= 0.0
 
 
-def _finite(v):
-    return math.isfinite(v)
-
-
-def _between(lo, hi, lo_open=False, hi_open=False):
-    def check(v):
-        if not math.isfinite(v):
-            return False
-        ok_lo = v > lo if lo_open else v >= lo
-        ok_hi = v < hi if hi_open else v <= hi
-        return ok_lo and ok_hi
-    return check
-
-
 def _choice(options):
     def check(v):
         return v in options
@@ -95,7 +87,19 @@ def _K(type_, default, check, rule, unit, doc):
     return Key(type_, default, check, rule, unit, doc)
 
 
-# Section -> key -> Key.  Defaults: Table 1 and section 4 of the paper unless stated.
+def _from_table(row: parameter_table.Row) -> Key:
+    """The scene key of one parameters.toml row: its rules are the row's (``Row.admits``, ``Row.rule``)."""
+    if row.choices:
+        check = _choice(row.choices)
+    elif row.type in ("bool", "str"):
+        check = None
+    else:
+        check = row.admits
+    return Key(row.python_type, row.python_type(row.default), check, row.rule(),
+               "" if row.unit == "-" else row.unit, row.description)
+
+
+# Section -> key -> Key.  The keys only the master owns are written here; the FMU parameters come from the table.
 SCHEMA: dict[str, dict[str, Key]] = {
     "run": {
         "end_time": _K(float, 100.0, _pos, "> 0", "s", "simulated time span (section 4: 0-100 s)"),
@@ -111,89 +115,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "output_step": _K(float, 0.0, _nonneg, ">= 0", "s",
                           "recording interval, a multiple of communication_step (0: every step)"),
     },
-    "effects": {
-        "deployment": _K(bool, True, None, "", "", "deploy the boom (false: fixed at boom.initial_length)"),
-        "hub": _K(str, "free", _choice(HUB_MODES), "", "", "hub model: clamped | free | spin-driven"),
-        "heating": _K(str, "coupled", _choice(HEATING_MODES), "", "",
-                      "solar heating: off | coupled | one-way | prescribed"),
-    },
-    "boom": {
-        "elements": _K(int, 10, lambda v: 1 <= v <= MAX_ELEMENTS, f"in [1, {MAX_ELEMENTS}]", "",
-                       "number of beam elements n (selects the FMU build); at most 200: the cost grows faster "
-                       "than n (one 0.04 s step of the default scene: ~1 s at 200, 41 s at 1000 elements)"),
-        "initial_length": _K(float, 0.1, _pos, "> 0", "m", "boom length at t = 0"),
-        "tip_mass": _K(float, 1.5, _nonneg, ">= 0", "kg", "tip mass"),
-        "initial_tip_deflection": _K(float, 0.001, _finite, "finite", "m", "initial tip z-deflection"),
-        "section": _K(str, "tube", _choice(SECTION_SHAPES), "", "", "cross-section: tube | rectangle"),
-        "radius": _K(float, 9.53e-3, _pos, "> 0", "m", "tube mid-wall radius R (Table 1)"),
-        "thickness": _K(float, 2.03e-4, _pos, "> 0", "m", "tube wall thickness h (Table 1)"),
-        # Rectangle defaults: the section-3 validation beam, A = 1.4661e-3 m2 and I = 1.1073e-8 m4
-        # give height = sqrt(12 I / A) = 9.520e-3 m (bending direction z) and width = A / height = 0.15400 m.
-        "width": _K(float, 0.154, _pos, "> 0", "m", "rectangle extent along y"),
-        "height": _K(float, 9.52e-3, _pos, "> 0", "m", "rectangle extent along z (bending plane x-z)"),
-        "youngs_modulus": _K(float, 152.18e9, _pos, "> 0", "Pa", "Young's modulus E"),
-        "poisson_ratio": _K(float, 0.3, _between(-1.0, 0.5, True, True), "in (-1, 0.5)", "", "Poisson ratio"),
-        "density": _K(float, 8026.0, _pos, "> 0", "kg/m3", "mass density rho"),
-        "specific_heat": _K(float, 502.0, _pos, "> 0", "J/(kg K)", "specific heat c"),
-        "conductivity_axial": _K(float, 16.6, _nonneg, ">= 0", "W/(m K)", "axial conductivity k_x"),
-        "conductivity_circumferential": _K(float, 16.6, _nonneg, ">= 0", "W/(m K)",
-                                           "circumferential conductivity k_phi"),
-        "absorptivity": _K(float, 0.5, _between(0.0, 1.0), "in [0, 1]", "", "solar absorptivity alpha_s"),
-        "emissivity": _K(float, 0.13, _between(0.0, 1.0), "in [0, 1]", "", "emissivity epsilon"),
-        "expansion_coefficient": _K(float, 1.69e-5, _finite, "finite", "1/K", "thermal expansion alpha_T"),
-        "root_joint": _K(str, "clamped-section", _choice(ROOT_JOINTS), "", "",
-                         "beam-hub joint: paper (Eq. 30 only) | clamped-section (Eq. 30 + r_y1.u = r_z1.u = 0)"),
-        "bending_strain": _K(str, "continuum", _choice(BENDING_STRAINS), "", "",
-                             "eps_xx bending terms: continuum (paper Eq. 21) | centreline (curvature of the "
-                             "cubic centreline, shear at the nodes: Euler-Bernoulli accuracy, 4th order)"),
-        "fmu": _K(str, "", None, "", "", "replacement structural FMU (path); empty: the built BoomStructure"),
-    },
-    "deployment": {
-        "acceleration": _K(float, 0.1, _nonneg, ">= 0", "m/s2", "ramp acceleration (Fig. 5; 0: speed from t = 0)"),
-        "speed": _K(float, 0.2, _finite, "finite", "m/s", "cruise speed (negative retracts)"),
-        "final_length": _K(float, 7.5, _pos, "> 0", "m", "length at which deployment stops"),
-    },
-    "hub": {
-        "mass": _K(float, 500.0, lambda v: math.isfinite(v) and v >= HUB_MASS_MIN, f">= {HUB_MASS_MIN:g}", "kg",
-                   "hub mass; at least 1 kg: it carries the boom (0.73 kg deployed) and the 1.5 kg tip mass, and "
-                   "a free hub much lighter has rigid modes so fast that the structural steps collapse"),
-        "radius": _K(float, 1.5, _nonneg, ">= 0", "m", "hub radius (boom root on its surface)"),
-        "height": _K(float, 2.0, _pos, "> 0", "m", "hub height L-bar"),
-        "spin_rate_rpm": _K(float, 0.0, _finite, "finite", "rpm",
-                            "initial (free) or driven spin rate (section 4: 0 or 3)"),
-        "spin_start": _K(str, "rigid", _choice(SPIN_STARTS), "", "",
-                         "spinning start: rigid (the unstretched boom released at the spin, the paper's) | "
-                         "steady (the centrifugally stretched equilibrium; needs boom.initial_tip_deflection = 0)"),
-    },
-    "heating": {
-        "solar_flux": _K(float, 1350.0, _between(0.0, SOLAR_FLUX_MAX), f"in [0, {SOLAR_FLUX_MAX:g}]", "W/m2",
-                         "solar flux S0; at most 1e5 (73 x 1 au, above Mercury's perihelion): the tube's radiative "
-                         "equilibrium is then 1212 K, beyond which the constant-property model means nothing"),
-        "incidence_deg": _K(float, 0.0, _between(-180.0, 180.0), "in [-180, 180]", "deg",
-                            "signed solar incidence beta from the -z axis (section 4: 0 or 80)"),
-        "initial_temperature": _K(float, 290.0, _pos, "> 0", "K", "initial boom temperature"),
-        "root_temperature": _K(float, 290.0, _pos, "> 0", "K", "fixed temperature at the hub joint"),
-        "prescribed_T0": _K(float, 290.0, _pos, "> 0", "K", "prescribed heating: average temperature"),
-        "prescribed_T1": _K(float, 0.0, _finite, "finite", "K", "prescribed heating: perturbation T1"),
-        "fmu": _K(str, "", None, "", "",
-                  "replacement thermal FMU: a path, or the name of a built one (BoomThermalQuasiSteady)"),
-        "sun_on_time": _K(float, 0.0, _nonneg, ">= 0", "s", "time the sunlight switches on"),
-    },
-    "solver": {
-        "time_step": _K(float, 0.01, _pos, "> 0", "s", "structural generalized-alpha step (at most)"),
-        "spectral_radius": _K(float, 0.8, _between(0.0, 1.0), "in [0, 1]", "",
-                              "generalized-alpha rho_infinity"),
-        "newton_tolerance": _K(float, 1e-10, _pos, "> 0", "", "Newton tolerance (scaled increment)"),
-        "force_tolerance": _K(float, 1e-6, _pos, "> 0", "", "Newton residual relative to the force level"),
-        "step_tolerance": _K(float, 1e-6, _nonneg, ">= 0", "m",
-                             "structural local error per step (adaptive steps <= solver.time_step); 0: fixed"),
-        "max_newton_iterations": _K(int, 15, lambda v: v >= 1, ">= 1", "", "Newton iterations at most"),
-        "thermal_theta": _K(float, 1.4, lambda v: math.isfinite(v) and v >= 1.0, ">= 1", "", "Wilson theta"),
-        "thermal_max_step": _K(float, 1.0, _pos, "> 0", "s", "longest thermal sub-step"),
-        "thermal_tolerance": _K(float, 0.05, lambda v: v > 0.0, "> 0 (inf: no step control)", "K",
-                                "largest temperature change per thermal sub-step"),
-    },
+    "effects": {}, "boom": {}, "deployment": {}, "hub": {}, "heating": {}, "solver": {},
 }
+for _row in TABLE.values():
+    _section, _key = _row.key.split(".")
+    SCHEMA[_section][_key] = _from_table(_row)
+SCHEMA["boom"]["fmu"] = _K(str, "", None, "", "", "replacement structural FMU (path); empty: the built BoomStructure")
+SCHEMA["heating"]["fmu"] = _K(str, "", None, "", "",
+                              "replacement thermal FMU: a path, or the name of a built one (BoomThermalQuasiSteady)")
+del _row, _section, _key
 
 ALL_KEYS: tuple[str, ...] = tuple(f"{s}.{k}" for s, keys in SCHEMA.items() for k in keys)
 
@@ -251,6 +181,12 @@ def _coerce(name: str, value: Any) -> Any:
 
 
 def _check_value(name: str, value: Any) -> None:
+    row = TABLE.get(name)
+    if row is not None:        # an FMU parameter: the table's rule and message (the FMU's setter gives the same)
+        problem = row.problem(value)
+        if problem:
+            raise SceneError(problem + (_did_you_mean(value, row.choices) if row.choices else ""))
+        return
     section, key = name.split(".")
     spec = SCHEMA[section][key]
     if spec.check is None or spec.check(value):

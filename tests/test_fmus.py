@@ -583,7 +583,8 @@ def _bad_cases(name):
     real_parameter = "heating.solar_flux" if name in THERMAL else "boom.radius"
     cases = {
         "nan_input": ("set", "Real", {first_input: float("nan")}),
-        "negative_length": ("exit", "Real", {"boom.initial_length": -1.0}),
+        # refused by the setter since issue 15 (the range is in fmus/parameters.toml), before: at exit
+        "negative_length": ("set", "Real", {"boom.initial_length": -1.0}),
         "infinite_parameter": ("set", "Real", {real_parameter: float("inf")}),
         "wrong_elements": ("set", "Integer", {"boom.elements": 7}),
     }

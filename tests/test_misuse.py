@@ -255,20 +255,21 @@ def test_values_that_hung_are_refused_up_front(tmp_path, capsys, monkeypatch, ov
 
 
 def test_physical_ranges_agree_between_the_fmus_and_the_scene():
-    """The FMU catalogue's minimum/maximum and the scene SCHEMA accept and refuse the same values (issue 15
-    will make them one table; until then this keeps them together)."""
+    """The FMU catalogue's minimum/maximum and the scene SCHEMA accept and refuse the same values: both are read
+    from fmus/parameters.toml (issue 15; tests/test_parameters.py walks the whole table)."""
     from fmus import fmu_support
     bounded = {n: p for n, p in fmu_support.CATALOGUE.items() if p.minimum is not None or p.maximum is not None}
-    assert {"hub.mass", "heating.solar_flux", "boom.elements"} <= set(bounded)
+    assert {"hub.mass", "heating.solar_flux", "boom.elements", "boom.poisson_ratio"} <= set(bounded)
     for name, p in bounded.items():
         section, key = name.split(".")
         check = SCHEMA[section][key].check
-        for bound, outside in ((p.minimum, -1), (p.maximum, +1)):
+        for bound, outside, is_open in ((p.minimum, -1, p.row.min_open), (p.maximum, +1, p.row.max_open)):
             if bound is None:
                 continue
-            beyond = bound + outside * (1 if isinstance(p.default, int) else max(1e-9, abs(bound) * 1e-9))
-            assert check(type(p.default)(bound)), (name, bound)
-            assert not check(type(p.default)(beyond)), (name, beyond)
+            step = 1 if isinstance(p.default, int) else max(1e-9, abs(bound) * 1e-9)
+            assert check(type(p.default)(bound)) is not is_open, (name, bound)
+            assert not check(type(p.default)(bound + outside * step)), (name, bound)
+            assert check(type(p.default)(bound - outside * step)), (name, bound)
 
 
 # ----------------------------------------------------------------------------- 5. bad input, bad environment
@@ -435,7 +436,7 @@ def test_fmi_misuse_through_fmpy_low_level_calls(cache, tmp_path):
     refused("enter_twice", 4, "fmi2EnterInitializationMode is not allowed in state initializationMode")
     refused("setup_in_init", 4, "fmi2SetupExperiment is not allowed in state initializationMode")
     refused("exit_without_enter", 4, "fmi2ExitInitializationMode is not allowed in state instantiated")
-    refused("flux", 4, "heating.solar_flux must be >= 0 W/m2 and <= 100000 W/m2", "1000000000.0")
+    refused("flux", 4, "heating.solar_flux must be in [0, 100000], got 1000000000.0")   # = the scene's words
     refused("long_step", 2, "would need at least 100000000 steps of solver.time_step = 0.01 s",
             "state stays at t = 0 s")
     assert r["long_step"]["seconds"] < 5.0 and r["long_step"]["last"] == 0.0

@@ -1,8 +1,8 @@
 """BoomThermal FMU: heat conduction in the boom tube, Eqs. (32)-(43). The physics is in tube_heat.py.
 
 Inputs come from the structural FMU: the slope vectors r_z (the sunlit direction, Eq. 33), the boom length
-and its rate. Outputs are T0, T1 and T2 at the n + 1 nodes. Conversion done here (fmu_support.THERMAL_ROUTES):
-heating.incidence_deg [deg] becomes ThermalConfig.incidence [rad].
+and its rate. Outputs are T0, T1 and T2 at the n + 1 nodes. Conversion (fmus/parameters.toml,
+convert = "deg_to_rad"): heating.incidence_deg [deg] becomes ThermalConfig.incidence [rad].
 """
 try:  # inside the FMU: the recorded Python's stdlib and packages go on sys.path before numpy (fmu_boot.py)
     import boom_thermal_fmu_boot  # noqa: F401
@@ -27,7 +27,8 @@ class BoomThermalFmu(support.ThermalFmuBase):
     description = "boomsim: heat conduction in the deploying boom tube (Shen, Li, Liu, Hu; Eqs. 32-43)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.01)
     # In value-reference order (keep it stable; append new entries at the end).
-    PARAMETERS = support.thermal_parameters(
+    PARAMETERS = support.parameters_for(
+        "BoomThermal",
         "boom.elements", "boom.initial_length", "boom.radius", "boom.thickness", "boom.density",
         "boom.specific_heat", "boom.conductivity_axial", "boom.conductivity_circumferential",
         "boom.absorptivity", "boom.emissivity", "heating.solar_flux", "heating.incidence_deg",

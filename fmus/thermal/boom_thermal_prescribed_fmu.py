@@ -28,7 +28,8 @@ class BoomThermalPrescribedFmu(support.ThermalFmuBase):
     description = "boomsim: prescribed tube temperatures T0, T1 (uniform; root held at the root temperature)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.01)
     # In value-reference order (keep it stable; append new entries at the end).
-    PARAMETERS = support.thermal_parameters(
+    PARAMETERS = support.parameters_for(
+        "BoomThermalPrescribed",
         "boom.elements", "boom.initial_length", "heating.solar_flux", "heating.incidence_deg",
         "heating.sun_on_time", "heating.root_temperature", "heating.prescribed_T0", "heating.prescribed_T1")
     #: PrescribedConfig fields that do not affect the published outputs, or cannot be FMI scalars.

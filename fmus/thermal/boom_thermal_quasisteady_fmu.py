@@ -27,7 +27,8 @@ class BoomThermalQuasiSteadyFmu(support.ThermalFmuBase):
     description = "boomsim: quasi-steady tube temperatures (steady Eqs. 37 and 41 at every communication point)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.01)
     # In value-reference order (keep it stable; append new entries at the end).
-    PARAMETERS = support.thermal_parameters(
+    PARAMETERS = support.parameters_for(
+        "BoomThermalQuasiSteady",
         "boom.elements", "boom.initial_length", "boom.radius", "boom.thickness", "boom.density",
         "boom.specific_heat", "boom.conductivity_axial", "boom.conductivity_circumferential",
         "boom.absorptivity", "boom.emissivity", "heating.solar_flux", "heating.incidence_deg",
