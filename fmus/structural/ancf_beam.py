@@ -136,7 +136,7 @@ class BeamMaterial:
     youngs_modulus : float
         E [Pa] (``boom.youngs_modulus``).
     poisson_ratio : float
-        nu [-], 0 <= nu < 0.5 (``boom.poisson_ratio``).
+        nu [-], -1 < nu < 0.5 (``boom.poisson_ratio``): G > 0 and K > 0, the isotropic strain energy positive.
     density : float
         rho [kg/m3] (``boom.density``).
     expansion_coefficient : float
@@ -157,7 +157,7 @@ class BeamMaterial:
 
     def __post_init__(self):
         checks = [("boom.youngs_modulus", self.youngs_modulus, lambda v: v > 0.0),
-                  ("boom.poisson_ratio", self.poisson_ratio, lambda v: 0.0 <= v < 0.5),
+                  ("boom.poisson_ratio", self.poisson_ratio, lambda v: -1.0 < v < 0.5),
                   ("boom.density", self.density, lambda v: v > 0.0),
                   ("boom.expansion_coefficient", self.expansion_coefficient, lambda v: v >= 0.0),
                   ("boom.reference_temperature", self.reference_temperature, lambda v: v > 0.0),
