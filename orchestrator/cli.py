@@ -228,8 +228,11 @@ def _group(variables):
         start = f" = {v0.start}" if v0.start is not None and len(starts) == 1 else ""
         if len(starts) > 1:
             start = " = (per entry)"
+        unit = f" {v0.unit}" if getattr(v0, "unit", None) else ""          # modelDescription attributes
+        lo, hi = getattr(v0, "min", None), getattr(v0, "max", None)
+        span = f" in [{'' if lo is None else lo}, {'' if hi is None else hi}]" if lo is not None or hi is not None else ""
         desc = f"  {v0.description}" if v0.description else ""
-        lines.append(f"    {name:<34} {v0.type:<8}{start}{desc}")
+        lines.append(f"    {name:<34} {v0.type:<8}{start}{unit}{span}{desc}")
     return lines
 
 
