@@ -1,7 +1,8 @@
 """FMI 2.0 co-simulation plumbing shared by the boomsim FMU wrappers (pythonfmu 0.7.0). No physics.
 
-A wrapper declares three tables and two hooks. The tables are its parameters (scene keys with defaults and
-units), its inputs and its outputs. The hooks are ``_make_model(par)``, which builds the kernel from the
+A wrapper declares three tables and two hooks. The tables are its parameters (scene keys; their defaults, units,
+ranges and kernel fields are rows of ``parameters.toml``, the one parameter table, see ``parameters_for``), its
+inputs and its outputs. The hooks are ``_make_model(par)``, which builds the kernel from the
 parameter values, and ``_kernel_inputs(inputs)``, which turns FMI input arrays into the kernel's input object.
 This base class does the rest: it registers the variables in a stable order (parameters, then inputs, then
 outputs), publishes node arrays as ``name[k]`` / ``name[k,i]`` (indices from 1) through getters and setters into

@@ -12,6 +12,10 @@ name match against the modelDescriptions; the unit conversion of the two non-SI 
 (``hub.spin_rate_rpm``, ``heating.incidence_deg``) belongs to the FMUs, which declare them with these
 names, and `Scene.spin_rate` / `Scene.incidence` give the SI values to the orchestrator.
 
+Every key an FMU takes is a row of ``fmus/parameters.toml``, the one parameter table that the FMUs ship and read
+too (``fmus.parameter_table``): its type, default, unit, range or choices come from there, and a value outside is
+refused here in the same words as by the FMU's setter.  Only the master's own keys are written in `SCHEMA` below.
+
 Keys the master consumes itself (never sent to an FMU): ``run.*``, ``boom.fmu`` and ``heating.fmu``
 (replacement FMUs).  ``boom.elements`` (selects the FMU build) and ``effects.heating`` (selects the
 thermal FMU) are used by the master and also sent to every FMU that declares them.
