@@ -274,6 +274,7 @@ def test_first_load_announces_the_compile_once(tmp_path):
     ''')
     env = dict(os.environ, BOOMSIM_CACHE=str(tmp_path / "cache"))
     env.pop(jit_cache.DISABLE_VARIABLE, None)
+    env.pop("BOOMSIM_JIT_CACHE", None)       # the session's shared compiled cache (conftest) would be warm
     reports = []
     for _ in range(2):
         done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900)

@@ -16,6 +16,7 @@ import math
 import os
 import resource
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -138,11 +139,12 @@ def test_a_second_run_into_a_locked_folder_exits_2(cache, good, tmp_path):
 
 def test_two_runs_started_together_do_not_mix_their_rows(cache, tmp_path):
     """Two real runs into one folder (before: both exit 0 and the CSV mixes rows of different lengths). The
-    second, started while the first is running, exits 2; the first completes with a consistent CSV."""
+    second, started while the first is running, exits 2; the first, then stopped by SIGTERM (so that it cannot
+    end before the second has tried the lock, however fast the machine), leaves a consistent CSV."""
     out = tmp_path / "both"
     env = dict(os.environ, PYTHONPATH=str(REPO), BOOMSIM_CACHE=str(cache))
     first = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", "default", "--set",
-                              f"boom.elements={ELEMENTS}", "--set", "run.end_time=6", "--quiet", "--out", str(out)],
+                              f"boom.elements={ELEMENTS}", "--set", "run.end_time=1000", "--quiet", "--out", str(out)],
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.time() + 120
@@ -152,15 +154,17 @@ def test_two_runs_started_together_do_not_mix_their_rows(cache, tmp_path):
             time.sleep(0.05)
         assert first.poll() is None, "the first run ended before the second could start: lengthen it"
         second = boomsim(cache, "run", "default", *SHORT, "--out", out)
+        assert first.poll() is None, "the first run ended before the second returned"
     finally:
+        first.send_signal(signal.SIGTERM)
         _, err = first.communicate(timeout=300)
     one_line(second, 2, "another boomsim run is writing into this folder")
-    assert first.returncode == 0, err
+    assert first.returncode == 130, err
     import csv
     with open(out / "results.csv", newline="") as f:
         rows = list(csv.reader(f))
     assert len(rows) > 3 and len({len(row) for row in rows}) == 1
-    assert json.loads((out / "run.json").read_text())["status"] == "completed"
+    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
 
 
 def test_export_refuses_a_folder_that_holds_files_unless_forced(cache, tmp_path):
