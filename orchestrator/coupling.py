@@ -63,6 +63,8 @@ class Exchange:
         self.u_t_prev = self.u_s_prev = self.T_old = None
         self.y_s = self.get_s()
         self.y_t = None
+        self.s_cols = slice(1, 1 + len(self.s_perm))          # results.csv columns of each FMU
+        self.t_cols = None
         if self.heated:
             th = parts[THERMAL]
             self.idx_s2t = np.array([s_order.index(n) for n in plan.s_to_t], dtype=int)
@@ -74,6 +76,8 @@ class Exchange:
             self.idx_t2s = np.array([t_order.index(n) for n in plan.t_to_s], dtype=int)
             self.ft, self.ct = th.fmu, th.fmu.component
             self.t_step = _fmi_function(th.fmu, "fmi2DoStep")
+            self.t_cols = slice(self.s_cols.stop, self.s_cols.stop + len(self.t_perm))
+            self.extra_cols = slice(self.t_cols.stop, None)
 
     def _block(self, p, names, kind="Real") -> _Block:
         return _Block(p.fmu, [p.vars[n].valueReference for n in names], kind, self.rec.getset, self.rec.current,
@@ -101,12 +105,10 @@ class Exchange:
     def fill(self, row: np.ndarray, t: float, extra=()) -> np.ndarray:
         """One results.csv row in place: time, structural outputs, thermal outputs, coupling columns."""
         row[0] = t
-        s_cols = slice(1, 1 + len(self.s_perm))
-        row[s_cols] = self.y_s[self.s_perm]
+        row[self.s_cols] = self.y_s[self.s_perm]
         if self.heated:
-            t_cols = slice(s_cols.stop, s_cols.stop + len(self.t_perm))
-            row[t_cols] = self.y_t[self.t_perm]
-            row[t_cols.stop:] = extra
+            row[self.t_cols] = self.y_t[self.t_perm]
+            row[self.extra_cols] = extra
         return row
 
     def newton_iterations(self):
@@ -169,7 +171,7 @@ def step_jacobi(x: Exchange, t: float, h: float):
 
 def step_gauss_seidel(x: Exchange, t: float, h: float):
     """The thermal FMU steps with rz(t_n), then the structure with T(t_n+1) (the paper's order)."""
-    T_old = x.y_t[x.idx_t2s]
+    T_old = x.y_t[x.idx_t2s] if x.midpoint else None
     u_t = x.hold_rz(x.y_s[x.idx_s2t])
     x.t_in.set(u_t)
     x.do_step_t(t, h)

@@ -1,5 +1,18 @@
 """The co-simulation master: loads the FMUs of a scene, couples them, records the run.
 
+`run` is the driver, as FMPy's ``simulate_fmu`` is over ``simulateCS``: `_prepare` (locate/build the FMUs,
+check the coupling interface, plan run.json), `_initialise`, then one ``step = coupling.SCHEMES[run.coupling]``
+per communication point, recorded by a `run_record.RunRecord`.  The layers under it:
+
+- ``fmi_host``: one loaded FMU (`Participant`), the vectorised get/set buffers, the shared log dispatch and
+  the pythonfmu exit-time workaround (`_release_pythonfmu_state`);
+- ``coupling``: the `Exchange` (latest outputs, index maps, input hold) and the step functions
+  ``step_jacobi``, ``step_gauss_seidel``, ``step_iterative`` (and ``step_alone`` without a thermal FMU);
+- ``run_record``: run.json in the making, ``timed(role)`` around every FMI step/state call, the status,
+  the ``--out`` folder and the streaming recorder.
+
+Names that used to live here (`Participant`, `_LIBRARIES`, `_release_pythonfmu_state`, ...) are re-exported.
+
 The master knows the FMUs only through their modelDescription.  The coupling interface (FMU contract):
 
     structural  inputs  T0[k], T1[k], T2[k]                 <- thermal outputs          (heating != off)

@@ -22,6 +22,7 @@ from .fmi_host import _close
 from .results import OutputError, Recorder, Results, RunFolder, write_json
 
 RUN_JSON_INTERVAL = 30.0   # s of wall time between run.json progress updates
+_perf = time.perf_counter
 
 
 def _now() -> str:
@@ -38,11 +39,11 @@ class _Timer:
 
     def __enter__(self):
         self.current["role"] = self.role
-        self.c0 = time.perf_counter()
+        self.c0 = _perf()
         return self
 
     def __exit__(self, *exc):
-        self.acc[self.key] += time.perf_counter() - self.c0
+        self.acc[self.key] += _perf() - self.c0
         return False
 
 
@@ -143,7 +144,7 @@ class RunRecord:
 
     def heartbeat(self) -> None:
         """Rewrite run.json now and then during the loop (every `RUN_JSON_INTERVAL` s of wall time)."""
-        if self.json_path is not None and time.perf_counter() - self._last_json > RUN_JSON_INTERVAL:
+        if self.json_path is not None and _perf() - self._last_json > RUN_JSON_INTERVAL:
             write_json(self.json_path, dict(self.info, wall_time={"loop": time.perf_counter() - self.clock["loop0"]}))
             self._last_json = time.perf_counter()
 
