@@ -895,3 +895,24 @@ def test_pythonfmu_exit_hook_is_safe_mid_process(tmp_path, toys):
     res = master.run(toy_scene(tmp_path, toys["s"], toys["t"]))
     x, _ = expected("gauss-seidel", 20, 0.05, X0)
     assert np.max(np.abs(node_columns(res, "rz") - x)) < 1e-14
+
+
+def test_scheme_table_and_run_record_timer():
+    """Issue 15, item 2: every run.coupling choice of the scene has its step function in coupling.SCHEMES (and
+    no other); RunRecord.timed(role) charges the block to that role only, and leaves the role named when the
+    call inside raises (the failure handler reports it); the names moved out of master are the same objects."""
+    from orchestrator import coupling, fmi_host, run_record
+    from orchestrator.scene import COUPLING_SCHEMES
+    assert set(coupling.SCHEMES) == set(COUPLING_SCHEMES)
+    assert master.Participant is fmi_host.Participant and master._LIBRARIES is fmi_host._LIBRARIES
+    assert master._release_pythonfmu_state is fmi_host._release_pythonfmu_state
+    rec = run_record.RunRecord({}, {"structural": None, "thermal": None}, ["time"], None, 0.0)
+    with rec.timed("thermal"):
+        sum(range(1000))
+    assert rec.current["role"] == "thermal"
+    assert rec.do_step["thermal"] > 0.0 and rec.do_step["structural"] == 0.0
+    assert rec.fmu_state == {"structural": 0.0, "thermal": 0.0}
+    with pytest.raises(RuntimeError):
+        with rec.timed("structural", "fmu_state"):
+            raise RuntimeError("inside the FMI call")
+    assert rec.current["role"] == "structural" and rec.fmu_state["structural"] > 0.0
