@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from orchestrator import study as st      # noqa: E402
-from orchestrator import sweep as sw      # noqa: E402
+from orchestrator import batch, signals   # noqa: E402
 from orchestrator.scene import load_scene  # noqa: E402
 
 VARIES = [("solver.step_tolerance", [0.0, 1e-5, 1e-6, 1e-7, 1e-8]),
@@ -248,18 +248,18 @@ def main(argv=None) -> int:
     scene = load_scene(REPO / "scenes" / "heated_cantilever.toml", GROWTH_WINDOW)
     points = []
     for key, value in GROWTH_POINTS:
-        points += sw.expand_grid(scene, [(key, [value])])
-    res = sw.run_points(points, out / "growth", jobs=args.jobs, log=log)
+        points += batch.expand_grid(scene, [(key, [value])])
+    res = batch.run_points(points, out / "growth", jobs=args.jobs, log=log)
     doc += ["### Flutter growth rate of the heated cantilever (150 s, the scene's steps: H = h_max = 0.04 s, "
             "midpoint hold)", "",
-            "Growth rate sigma of the tip-z oscillation about its running mean (`orchestrator.sweep.growth_rate`: "
+            "Growth rate sigma of the tip-z oscillation about its running mean (`orchestrator.signals.growth_rate`: "
             "twiced one-period boxcar mean removed, half-cycle envelope peaks, least-squares slope of their log).  "
             "Each row changes one setting from the scene (gauss-seidel, rho_inf = 0.8).", "",
             "| setting | value | growth rate [1/s] | period [s] | peaks | peak tip z [m] | wall [s] |",
             "|---|---|---|---|---|---|---|"]
     from orchestrator.results import Results
     for (key, value), pr in zip(GROWTH_POINTS, res):
-        s = sw.summarize(Results.load(pr.run_dir))
+        s = signals.summarize(Results.load(pr.run_dir))
         doc.append(f"| {key} | {value} | {_g(s['growth_rate'], '{:.4g}')} | {_g(s['growth_period'], '{:.4g}')} | "
                    f"{s['growth_peaks']} | {_g(s['peak_tip_z'], '{:.4g}')} | {_g(s['wall_time'])} |")
     doc.append("")

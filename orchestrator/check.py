@@ -335,35 +335,5 @@ def check_scene(scene: Scene, *, steps: int = CHECK_STEPS, cache: str | os.PathL
     return rep
 
 
-# --------------------------------------------------------------------------------------------------
-# boomsim check
-# --------------------------------------------------------------------------------------------------
-def add_subcommand(sub) -> None:
-    """Add the ``check`` parser to the boomsim subparsers ``sub``."""
-    c = sub.add_parser("check", help="validate a scene's FMUs, interface and libcosim agreement",
-                       description="Validate every FMU of the scene (fmpy), check the coupling interface "
-                       "(a swapped heating.fmu / boom.fmu: every difference by variable name), and run "
-                       f"--steps communication steps in the orchestrator (jacobi) and in libcosim: the tip "
-                       f"deflections must agree to {AGREEMENT_TOL:g} m.  Exit 0 if all hold, 1 if not, "
-                       "2 for bad input.")
-    c.add_argument("scene", metavar="SCENE", nargs="?", default="default",
-                   help="scene TOML file, or the name of a shipped scene (default: default)")
-    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scene value (repeatable), e.g. --set boom.elements=2")
-    c.add_argument("--steps", type=int, default=CHECK_STEPS, metavar="N",
-                   help=f"communication steps to run in each master (default {CHECK_STEPS})")
-    c.set_defaults(func=cmd_check)
-
-
-def cmd_check(args) -> int:
-    """``boomsim check``: 0 if every check holds, 1 otherwise (bad input raises InputError: exit 2)."""
-    from .cli import _scene_path
-    from .scene import load_scene
-    scene = load_scene(_scene_path(args.scene), args.overrides)
-    rep = check_scene(scene, steps=args.steps, report=lambda line: print(line, flush=True))
-    print("check: " + ("passed" if rep.ok else "FAILED"))
-    return 0 if rep.ok else 1
-
-
 if __name__ == "__main__" and len(sys.argv) == 5 and sys.argv[1] == "--child":
     _child_main(sys.argv[2], sys.argv[3], sys.argv[4])

@@ -1,4 +1,8 @@
-"""``boomsim``: run scenes, plot results, build and inspect FMUs.
+"""``boomsim``: the command line.  Every subcommand's parser and its ``cmd_*`` function live here.
+
+Commands: ``run``, ``plot``, ``build``, ``inspect``, ``sweep``, ``study``, ``export``, ``check``.  This module is
+the top of the orchestrator's import graph: it imports the library modules (`scene`, `master`, `batch`,
+`sweep`, `study`, `export`, `check`, `plot`), none of which imports it (docs/architecture.md).
 
 Exit status: 0 done; 1 an FMU failed mid-run (results so far kept); 2 bad input (unknown key, wrong
 type, impossible value, missing or mismatched FMU), reported as one line naming the key or variable;
@@ -15,9 +19,9 @@ import warnings
 from pathlib import Path
 
 from .errors import BuildError, InputError, SimulationError
+from .scene import Scene, find_scene, load_scene
 
 PROG = "boomsim"
-SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"
 BAR_WIDTH = 30         # characters of the progress bar
 BAR_INTERVAL = 0.2     # s of wall time between progress-bar redraws
 
@@ -33,8 +37,31 @@ examples:
   boomsim build --elements 10 --out build/              # FMUs by hand (runs build them on demand)
   boomsim inspect build/BoomThermal.fmu                 # inputs, outputs, parameters
 """
+SWEEP_EPILOG = """\
+examples:
+  boomsim sweep scenes/flutter_map.toml --vary heating.incidence_deg=60,70,80,-80 \\
+      --vary hub.spin_rate_rpm=0,3 --out results/flutter_map
+  boomsim sweep heated_cantilever --set run.end_time=30 --vary boom.tip_mass=0.5,1.5 --out results/tip --jobs 2
+  boomsim sweep default --vary deployment.speed=0.1,0.2 --out results/speed --scheduler tcp://127.0.0.1:8786
+"""
+STUDY_EPILOG = """\
+examples:
+  boomsim study heated_cantilever --set run.end_time=30 --vary solver.time_step=0.01,0.005,0.0025 \\
+      --vary run.coupling=jacobi,gauss-seidel,iterative --out results/study_hc
+  boomsim study default --vary boom.elements=4,6,10 --reference boom.elements=10 --out results/study_mesh
+"""
+EXPORT_EPILOG = """\
+examples:
+  boomsim export scenes/default.toml --out export/          # export/default.ssp, export/OspSystemStructure.xml
+  boomsim export default --set boom.elements=4 --out export4
+"""
+_RAW = dict(formatter_class=argparse.RawDescriptionHelpFormatter)
+SCENE_HELP = "scene TOML file, or the name of a shipped scene"
 
 
+# --------------------------------------------------------------------------------------------------
+# Parsers
+# --------------------------------------------------------------------------------------------------
 class _Parser(argparse.ArgumentParser):
     """argparse that reports a usage error in one line (exit 2), like every other bad input."""
 
@@ -42,23 +69,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{PROG}: error: {message} (see '{self.prog} --help')\n")
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Thermally induced dynamics of a spacecraft with a deploying "
-                "flexible boom (Shen, Li, Liu, Hu), co-simulated as FMI 2.0 FMUs.",
-                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    sub.required = True
+def _add_set(p, what: str = "override a scene value (repeatable), e.g. --set boom.tip_mass=2.0") -> None:
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE", help=what)
 
-    r = sub.add_parser("run", help="run a scene", epilog=EPILOG,
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
+
+def _add_run(sub) -> None:
+    r = sub.add_parser("run", help="run a scene", epilog=EPILOG, **_RAW,
                        description="Run a scene: build the FMUs it needs (cached), co-simulate, write "
                        "DIR/results.csv (flushed as it goes) and DIR/run.json.")
-    r.add_argument("scene", metavar="SCENE", help="scene TOML file, or the name of a shipped scene")
-    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scene value (repeatable), e.g. --set boom.tip_mass=2.0")
+    r.add_argument("scene", metavar="SCENE", help=SCENE_HELP)
+    _add_set(r)
     r.add_argument("--out", metavar="DIR", help="output folder (default: results/<scene name>)")
     r.add_argument("--quiet", action="store_true", help="no progress bar even on a terminal")
 
+
+def _add_files(sub) -> None:
+    """``plot``, ``build``, ``inspect``: commands on files rather than scenes."""
     pl = sub.add_parser("plot", help="plot results (PNG)",
                         description="PNG figures in the style of the paper's Figs. 7-10 (tip z/y "
                         "deflection, hub attitude angle, T0/T1 at some nodes) and Fig. 5 (length).")
@@ -75,21 +101,76 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("inspect", help="show an FMU's interface",
                        description="Inputs, outputs and parameters (with defaults and descriptions).")
     i.add_argument("fmu", metavar="FMU", help=".fmu file")
-    from .sweep import add_subcommands          # boomsim sweep, boomsim study
-    add_subcommands(sub)
-    from . import check, export                 # boomsim check, boomsim export
-    export.add_subcommand(sub)
-    check.add_subcommand(sub)
+
+
+def _add_batch(sub) -> None:
+    """``sweep`` and ``study`` (`orchestrator.batch` runs their points)."""
+    s = sub.add_parser("sweep", help="run a scene over a grid of settings", epilog=SWEEP_EPILOG, **_RAW,
+                       description="Run the cartesian product of the --vary lists, each point in its own "
+                       "process (finished points are skipped on a re-run); write DIR/runs/<key=value,...>/, "
+                       "DIR/sweep.csv (summaries per run) and DIR/sweep.png.")
+    t = sub.add_parser("study", help="accuracy against wall time", epilog=STUDY_EPILOG, **_RAW,
+                       description="Vary one setting at a time about a reference run (finest value per key, "
+                       "or --reference); write DIR/study.csv, DIR/study.md and the work-precision plot "
+                       "DIR/study.png.")
+    for p in (s, t):
+        p.add_argument("scene", metavar="SCENE", help=SCENE_HELP)
+        p.add_argument("--vary", action="append", default=[], required=True, metavar="KEY=V1,V2,...",
+                       help="a setting and its values (repeatable)")
+        _add_set(p, "override a base-scene value for every run (repeatable)")
+        p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+        p.add_argument("--jobs", type=int, metavar="N", help="concurrent local runs (default: all cores)")
+        p.add_argument("--scheduler", metavar="ADDRESS", help="Dask distributed scheduler (tcp://host:port)")
+        p.add_argument("--no-plot", action="store_true", help="skip the PNG")
+        p.add_argument("--quiet", action="store_true", help="no line per finished run")
+    t.add_argument("--reference", action="append", default=[], metavar="KEY=V",
+                   help="reference value of a varied key (default: its finest value)")
+
+
+def _add_ecosystem(sub) -> None:
+    """``export`` and ``check`` (the scene as SSP / OSP, and its FMI checks)."""
+    from .check import AGREEMENT_TOL, CHECK_STEPS
+    e = sub.add_parser("export", help="write the scene as SSP 1.0 and OSP system structure",
+                       epilog=EXPORT_EPILOG, **_RAW,
+                       description="Write DIR/<scene>.ssp (SSP 1.0: SystemStructure.ssd + resources/*.fmu) "
+                       "and DIR/OspSystemStructure.xml with the FMUs beside it: the same FMUs, start values "
+                       "and connections as 'boomsim run' (libcosim's fixed-step algorithm = run.coupling jacobi).")
+    e.add_argument("scene", metavar="SCENE", help=SCENE_HELP)
+    _add_set(e, "override a scene value (repeatable)")
+    e.add_argument("--out", metavar="DIR", help="output folder (default: export/<scene name>)")
+    e.add_argument("--force", action="store_true", help="write into DIR even if it holds files (they are replaced)")
+
+    c = sub.add_parser("check", help="validate a scene's FMUs, interface and libcosim agreement",
+                       description="Validate every FMU of the scene (fmpy), check the coupling interface "
+                       "(a swapped heating.fmu / boom.fmu: every difference by variable name), and run "
+                       f"--steps communication steps in the orchestrator (jacobi) and in libcosim: the tip "
+                       f"deflections must agree to {AGREEMENT_TOL:g} m.  Exit 0 if all hold, 1 if not, "
+                       "2 for bad input.")
+    c.add_argument("scene", metavar="SCENE", nargs="?", default="default",
+                   help=f"{SCENE_HELP} (default: default)")
+    _add_set(c, "override a scene value (repeatable), e.g. --set boom.elements=2")
+    c.add_argument("--steps", type=int, default=CHECK_STEPS, metavar="N",
+                   help=f"communication steps to run in each master (default {CHECK_STEPS})")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Thermally induced dynamics of a spacecraft with a deploying "
+                "flexible boom (Shen, Li, Liu, Hu), co-simulated as FMI 2.0 FMUs.", epilog=EPILOG, **_RAW)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for add in (_add_run, _add_files, _add_batch, _add_ecosystem):
+        add(sub)
     return p
 
 
-def _scene_path(text: str) -> Path:
-    p = Path(text)
-    if not p.exists() and not p.suffix and (SCENES_DIR / f"{text}.toml").is_file():
-        return SCENES_DIR / f"{text}.toml"
-    return p
+def _scene(args) -> Scene:
+    """The scene a command names (a file or a shipped name), with its ``--set`` overrides."""
+    return load_scene(find_scene(args.scene), args.overrides)
 
 
+# --------------------------------------------------------------------------------------------------
+# Commands
+# --------------------------------------------------------------------------------------------------
 class _Progress:
     """A one-line progress bar on stderr (only drawn on a terminal)."""
 
@@ -137,8 +218,7 @@ class _Stop:
 
 def cmd_run(args) -> int:
     from . import master
-    from .scene import load_scene
-    scene = load_scene(_scene_path(args.scene), args.overrides)
+    scene = _scene(args)
     out = Path(args.out) if args.out else Path("results") / scene.name
     tty = sys.stderr.isatty() and not args.quiet
     bar = _Progress(scene.name, tty)
@@ -258,13 +338,83 @@ def cmd_inspect(args) -> int:
     return 0
 
 
+def _batch_inputs(args):
+    from .batch import parse_vary
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {args.jobs}")
+    scene = _scene(args)
+    varies = [parse_vary(v) for v in args.vary]
+    log = None if args.quiet else (lambda line: (sys.stderr.write(f"{PROG}: {line}\n"), sys.stderr.flush()))
+    return scene, varies, log
+
+
+def _batch_done(rows, what: str, path: Path) -> int:
+    bad = [r for r in rows if r["status"] != "completed"]
+    sys.stderr.write(f"{PROG}: {what} of {len(rows)} runs -> {path}"
+                     f"{f'; {len(bad)} not completed' if bad else ''}\n")
+    return 1 if bad else 0
+
+
+def cmd_sweep(args) -> int:
+    """``boomsim sweep``: exit 0 when every point completed, 1 when some failed, 2 on bad input."""
+    from .sweep import sweep
+    scene, varies, log = _batch_inputs(args)
+    rows = sweep(scene, varies, args.out, jobs=args.jobs, scheduler=args.scheduler, plot=not args.no_plot, log=log)
+    return _batch_done(rows, "sweep", Path(args.out) / "sweep.csv")
+
+
+def cmd_study(args) -> int:
+    """``boomsim study``: exit 0 when every run completed, 1 when some failed, 2 on bad input."""
+    from .scene import parse_override
+    from .study import study
+    scene, varies, log = _batch_inputs(args)
+    reference = []
+    for text in args.reference:
+        name, sep, _ = text.partition("=")
+        if not sep:
+            raise InputError(f"--reference {text!r}: expected SECTION.KEY=VALUE")
+        reference.append(parse_override(text))
+    rows = study(scene, varies, args.out, reference=reference, jobs=args.jobs, scheduler=args.scheduler,
+                 plot=not args.no_plot, log=log)
+    return _batch_done(rows, "study", Path(args.out) / "study.md")
+
+
+def cmd_export(args) -> int:
+    """``boomsim export``: print the files written; 0 on success (bad input raises InputError: exit 2)."""
+    from .export import export
+    scene = _scene(args)
+    out = Path(args.out) if args.out else Path("export") / scene.name
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: is a file, not a folder")
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        raise InputError(f"--out {out}: the folder is not empty (an earlier export?); choose another folder, "
+                         f"or add --force to replace its files")
+    done = export(scene, out)
+    print(f"{done.ssp}  (SSP 1.0, validated; {len(done.connections)} connections)")
+    print(f"{done.osp}  (OSP libcosim; {', '.join(p.name for p in done.fmus.values())} beside it)")
+    return 0
+
+
+def cmd_check(args) -> int:
+    """``boomsim check``: 0 if every check holds, 1 otherwise (bad input raises InputError: exit 2)."""
+    from .check import check_scene
+    scene = _scene(args)
+    rep = check_scene(scene, steps=args.steps, report=lambda line: print(line, flush=True))
+    print("check: " + ("passed" if rep.ok else "FAILED"))
+    return 0 if rep.ok else 1
+
+
+COMMANDS = {"run": cmd_run, "plot": cmd_plot, "build": cmd_build, "inspect": cmd_inspect, "sweep": cmd_sweep,
+            "study": cmd_study, "export": cmd_export, "check": cmd_check}
+
+
 def main(argv=None) -> int:
     """Entry point of ``boomsim`` and ``python -m orchestrator``; returns the exit status."""
     try:
         args = _parser().parse_args(argv)
     except SystemExit as exc:          # --help (0) or a usage error (2)
         return exc.code if isinstance(exc.code, int) else 2
-    command = {"run": cmd_run, "plot": cmd_plot, "build": cmd_build, "inspect": cmd_inspect}.get(args.command) or args.func
+    command = COMMANDS[args.command]
     try:
         return command(args)
     except InputError as exc:

@@ -580,3 +580,15 @@ def load_scene(path: str | os.PathLike, overrides: Iterable[str | tuple[str, Any
     scene = _validated(path.stem, values, frozenset(explicit), str(path.resolve()))
     overrides = list(overrides)
     return scene.with_overrides(overrides) if overrides else scene
+
+
+SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"    # the shipped scenes
+
+
+def find_scene(text: str | os.PathLike) -> Path:
+    """The scene file ``text`` names: a path as given, or the shipped ``scenes/<text>.toml`` when ``text``
+    is a bare name (no suffix) that is not a file here (``default``, ``heated_cantilever``)."""
+    p = Path(text)
+    if not p.exists() and not p.suffix and (SCENES_DIR / f"{p}.toml").is_file():
+        return SCENES_DIR / f"{p}.toml"
+    return p

@@ -4,7 +4,7 @@ The study varies one setting at a time about a reference point (one-at-a-time de
 per ``--vary`` key, the value of finest resolution (`FINEST`: smallest time/communication step and
 tolerances, most elements, ``iterative`` coupling, spectral radius 1 = no numerical damping) or the value
 given by ``--reference KEY=V``; every other run changes exactly one key from the reference.  So each varied
-key gives one line of the work-precision plot.  The runs use the sweep runner (`orchestrator.sweep`):
+key gives one line of the work-precision plot.  The runs use the batch runner (`orchestrator.batch`):
 one process per run, finished runs skipped on a re-run, same ``runs/<key=value,...>`` layout.
 
 Error measures of a run against the reference (`compare`), the run's columns linearly interpolated onto
@@ -39,9 +39,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .batch import Point, expand_grid, format_value, point_name, run_points, write_csv
 from .errors import InputError
 from .scene import Scene
-from . import sweep as _sweep
+from .signals import summarize
 
 # Per key: how to pick the finest value among those given ("min", "max", or a preference order).
 FINEST: dict[str, Any] = {
@@ -94,7 +95,7 @@ def finest_value(key: str, values: Sequence[Any]) -> Any:
 
 
 def plan_study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]],
-               reference: Sequence[tuple[str, Any]] = ()) -> tuple[_sweep.Point, list[tuple[str, Any, _sweep.Point]]]:
+               reference: Sequence[tuple[str, Any]] = ()) -> tuple[Point, list[tuple[str, Any, Point]]]:
     """The reference point and the one-at-a-time points ``(key, value, point)``.
 
     Every point's settings list every varied key (so folder names are comparable); the reference appears
@@ -116,7 +117,7 @@ def plan_study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]],
     varies = [(k, list(vs) + ([ref_given[k]] if k in ref_given and ref_given[k] not in vs else []))
               for k, vs in varies]
     # validate each value alone (names the culprit) and take the schema's type (1 -> 1.0 for a float key)
-    varies = [(k, [p.settings[0][1] for p in _sweep.expand_grid(scene, [(k, vs)])]) for k, vs in varies]
+    varies = [(k, [p.settings[0][1] for p in expand_grid(scene, [(k, vs)])]) for k, vs in varies]
     ref_given = {k: scene.with_overrides([(k, v)])[k] for k, v in ref_given.items()}
     ref = {k: (ref_given[k] if k in ref_given else finest_value(k, vs)) for k, vs in varies}
 
@@ -124,8 +125,8 @@ def plan_study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]],
         try:
             s = scene.with_overrides(settings)
         except InputError as exc:
-            raise InputError(f"--vary point {_sweep.point_name(settings)}: {exc}") from None
-        return _sweep.Point(tuple(settings), _sweep.point_name(settings), s)
+            raise InputError(f"--vary point {point_name(settings)}: {exc}") from None
+        return Point(tuple(settings), point_name(settings), s)
 
     ref_point = point([(k, ref[k]) for k in keys])
     others = []
@@ -252,7 +253,7 @@ def plot_work_precision(path: Path, rows: Sequence[dict], title: str = "") -> Pa
             continue
         line, = ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=key)
         for w, e, v in pts:
-            ax.annotate(_sweep.format_value(v), (w, e), fontsize=7, xytext=(3, 3), textcoords="offset points",
+            ax.annotate(format_value(v), (w, e), fontsize=7, xytext=(3, 3), textcoords="offset points",
                         color=line.get_color())
         plotted = True
     if ref is not None and math.isfinite(ref["wall_time"]):
@@ -287,13 +288,13 @@ def study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]], out_dir: st
     scene : Scene
         Base scene (from a file).
     varies : sequence of (key, values)
-        The settings studied (`orchestrator.sweep.parse_vary`).
+        The settings studied (`orchestrator.batch.parse_vary`).
     out_dir : path
         Study folder (``runs/`` as for a sweep).
     reference : sequence of (key, value)
         Reference values overriding `FINEST` (each key must be varied).
     jobs, scheduler, log
-        As in `orchestrator.sweep.run_points`.
+        As in `orchestrator.batch.run_points`.
     plot : bool
         Write ``study.png``.
 
@@ -302,34 +303,26 @@ def study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]], out_dir: st
     list of dict
         The study.csv rows (`STUDY_FIELDS`), reference first.
     """
-    from .results import Results
     if scene.source is None:
         raise InputError("study: the base scene must be a scene file")
     ref_point, others = plan_study(scene, varies, reference)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    results = _sweep.run_points([ref_point] + [p for _, _, p in others], out, jobs=jobs, scheduler=scheduler,
+    results = run_points([ref_point] + [p for _, _, p in others], out, jobs=jobs, scheduler=scheduler,
                                 log=log)
     by_name = {r.point.name: r for r in results}
-
-    def load(pr):
-        try:
-            return Results.load(pr.run_dir)
-        except (OSError, ValueError):
-            return None
-
     ref_pr = by_name[ref_point.name]
-    ref_res = load(ref_pr) if ref_pr.status == "completed" else None
+    ref_res = ref_pr.load() if ref_pr.status == "completed" else None
     nan = float("nan")
     rows = []
-    entries = [("reference", ", ".join(f"{k}={_sweep.format_value(v)}" for k, v in ref_point.settings), ref_point,
+    entries = [("reference", ", ".join(f"{k}={format_value(v)}" for k, v in ref_point.settings), ref_point,
                 True)] + [(k, v, p, False) for k, v, p in others]
     for key, value, p, is_ref in entries:
         pr = by_name[p.name]
-        res = load(pr)
+        res = pr.load()
         row = {"key": key, "value": value, "reference": is_ref, "status": pr.status,
                "run": str(Path("runs") / p.name)}
-        summ = _sweep.summarize(res) if res is not None else {}
+        summ = summarize(res) if res is not None else {}
         loop = ((res.info or {}).get("wall_time", {}) or {}).get("loop") if res is not None else None
         row["wall_time"] = float(loop) if loop else summ.get("wall_time", nan)
         row["growth_rate"] = summ.get("growth_rate", nan)
@@ -337,7 +330,7 @@ def study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]], out_dir: st
         for f in ERROR_FIELDS:
             row[f] = errs.get(f, nan)
         rows.append(row)
-    _sweep.write_csv(out / "study.csv", STUDY_FIELDS, ([r[f] for f in STUDY_FIELDS] for r in rows))
+    write_csv(out / "study.csv", STUDY_FIELDS, ([r[f] for f in STUDY_FIELDS] for r in rows))
     title = f"{scene.name}: accuracy against wall time (reference {entries[0][1]})"
     write_markdown(out / "study.md", rows, title)
     if plot:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import sweep
+from orchestrator import batch, signals, sweep
 from orchestrator.errors import InputError
 from orchestrator.results import Results
 from orchestrator.scene import load_scene
@@ -56,18 +56,18 @@ def tiny_scene():
 # --------------------------------------------------------------------------------------------------
 def test_parse_vary_reads_toml_literals_and_bare_strings():
     """KEY=V1,V2: numbers as TOML literals, words as bare strings, order kept."""
-    assert sweep.parse_vary("heating.incidence_deg=60,-80, 70.5") == ("heating.incidence_deg", [60, -80, 70.5])
-    assert sweep.parse_vary("run.coupling=jacobi,iterative") == ("run.coupling", ["jacobi", "iterative"])
+    assert batch.parse_vary("heating.incidence_deg=60,-80, 70.5") == ("heating.incidence_deg", [60, -80, 70.5])
+    assert batch.parse_vary("run.coupling=jacobi,iterative") == ("run.coupling", ["jacobi", "iterative"])
     for bad in ("heating.incidence_deg", "=1,2", "incidence=1", "run.coupling=jacobi,,iterative"):
         with pytest.raises(InputError, match="--vary"):
-            sweep.parse_vary(bad)
+            batch.parse_vary(bad)
 
 
 def test_grid_is_the_cartesian_product_first_key_slowest():
     """2 x 3 values give 6 points in row-major order; names spell key=value (schema type: 60 -> 60.0)
     in --vary order; each point's scene carries its values and the base scene's other values."""
     base = tiny_scene()
-    pts = sweep.expand_grid(base, [("heating.incidence_deg", [60, -80]),
+    pts = batch.expand_grid(base, [("heating.incidence_deg", [60, -80]),
                                    ("run.coupling", ["jacobi", "gauss-seidel", "iterative"])])
     assert len(pts) == 6
     assert [p.settings for p in pts[:3]] == [(("heating.incidence_deg", 60.0), ("run.coupling", c))
@@ -80,7 +80,7 @@ def test_grid_is_the_cartesian_product_first_key_slowest():
 
 def test_point_names_are_filesystem_safe():
     """A path value cannot create sub-folders: separators and odd characters become '_'."""
-    assert sweep.point_name([("heating.fmu", "/a b/X.fmu"), ("run.end_time", 1e-05)]) == \
+    assert batch.point_name([("heating.fmu", "/a b/X.fmu"), ("run.end_time", 1e-05)]) == \
         "heating.fmu=_a_b_X.fmu,run.end_time=1e-05"
 
 
@@ -95,7 +95,7 @@ def test_point_names_are_filesystem_safe():
 def test_bad_vary_names_key_and_value(varies, pattern):
     """Every bad key or value is an InputError naming the --vary key (and value)."""
     with pytest.raises(InputError, match=pattern):
-        sweep.expand_grid(tiny_scene(), varies)
+        batch.expand_grid(tiny_scene(), varies)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -113,7 +113,7 @@ def test_growth_rate_recovers_exponential_sinusoid(sigma):
     """
     t = np.arange(0.0, 150.0 + 1e-9, 0.01)
     x = 0.05 * (1.0 - np.exp(-t / 20.0)) + 1e-3 * np.exp(sigma * t) * np.sin(2 * np.pi * t / 10.5 + 0.3)
-    fit = sweep.growth_rate(t, x)
+    fit = signals.growth_rate(t, x)
     assert abs(fit.rate - sigma) <= 0.02 * abs(sigma), fit
     assert abs(fit.period - 10.5) <= 0.002 * 10.5, fit         # parabola-refined spectral peak
     assert fit.peaks >= 20
@@ -125,14 +125,14 @@ def test_growth_rate_uses_only_the_window_after_t_start():
     t = np.arange(0.0, 160.0 + 1e-9, 0.01)
     amp = np.where(t < 40.0, np.exp(0.1 * (t - 40.0)), np.exp(-0.02 * (t - 40.0)))
     x = amp * np.sin(2 * np.pi * t / 8.0)
-    fit = sweep.growth_rate(t, x, t_start=40.0)
+    fit = signals.growth_rate(t, x, t_start=40.0)
     assert abs(fit.rate + 0.02) <= 0.02 * 0.02, fit
 
 
 def test_growth_rate_is_nan_without_oscillation():
     """A monotone drift has fewer than MIN_ENVELOPE_PEAKS half cycles: the rate is NaN, not a number."""
     t = np.arange(0.0, 50.0, 0.01)
-    assert math.isnan(sweep.growth_rate(t, 0.05 * (1.0 - np.exp(-t / 20.0))).rate)
+    assert math.isnan(signals.growth_rate(t, 0.05 * (1.0 - np.exp(-t / 20.0))).rate)
 
 
 def test_summarize_synthetic_run():
@@ -147,8 +147,8 @@ def test_summarize_synthetic_run():
     att = 0.001 * t
     res = Results(["time", "boom_length_rate", "tip_deflection_z", "tip_deflection_y", "hub_attitude_angle"],
                   np.column_stack([t, rate, z, y, att]), {"status": "completed", "wall_time": {"total": 12.5}})
-    assert sweep.deployment_stop_time(res) == pytest.approx(39.0, abs=0.011)     # one sample
-    s = sweep.summarize(res)
+    assert signals.deployment_stop_time(res) == pytest.approx(39.0, abs=0.011)     # one sample
+    s = signals.summarize(res)
     assert s["peak_tip_z"] == np.max(np.abs(z)) and s["peak_tip_y"] == np.max(np.abs(y))
     assert s["final_hub_attitude_deg"] == att[-1] and math.isnan(s["final_spin_rate_rpm"])
     assert abs(s["growth_rate"] - 0.01) <= 0.02 * 0.01, s
@@ -196,18 +196,18 @@ def test_cli_sweep_end_to_end_then_rerun_skips_everything(tmp_path, env):
 
 def test_failed_or_changed_point_is_not_skipped(tmp_path, env):
     """is_finished: True only for status completed AND equal resolved scene."""
-    pts = sweep.expand_grid(tiny_scene(), [("heating.incidence_deg", [70])])
-    res = sweep.run_points(pts, tmp_path, jobs=1)
+    pts = batch.expand_grid(tiny_scene(), [("heating.incidence_deg", [70])])
+    res = batch.run_points(pts, tmp_path, jobs=1)
     d = res[0].run_dir
     assert res[0].status == "completed" and not res[0].skipped
-    assert sweep.is_finished(pts[0], d)
-    other = sweep.expand_grid(load_scene(SCENE, TINY + ["boom.tip_mass=1.0"]), [("heating.incidence_deg", [70])])
-    assert other[0].name == pts[0].name and not sweep.is_finished(other[0], d)
+    assert batch.is_finished(pts[0], d)
+    other = batch.expand_grid(load_scene(SCENE, TINY + ["boom.tip_mass=1.0"]), [("heating.incidence_deg", [70])])
+    assert other[0].name == pts[0].name and not batch.is_finished(other[0], d)
     info = json.loads((d / "run.json").read_text())
     info["status"] = "interrupted"
     (d / "run.json").write_text(json.dumps(info))
-    assert not sweep.is_finished(pts[0], d)
-    again = sweep.run_points(pts, tmp_path, jobs=1)
+    assert not batch.is_finished(pts[0], d)
+    again = batch.run_points(pts, tmp_path, jobs=1)
     assert again[0].status == "completed" and not again[0].skipped
 
 
