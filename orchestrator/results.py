@@ -229,6 +229,14 @@ class Results(Mapping):
         """``completed``, ``failed``, ``interrupted`` or ``running`` (from run.json)."""
         return self.info.get("status", "unknown")
 
+    def to_pandas(self):
+        """The columns as a ``pandas.DataFrame`` (one column per name, ``time`` included; needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("Results.to_pandas needs pandas: pip install pandas") from None
+        return pd.DataFrame(self.data, columns=self.columns)
+
     def __repr__(self):
         t = self.time
         span = f"{t[0]:g}..{t[-1]:g} s" if len(t) else "empty"
