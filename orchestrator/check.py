@@ -257,19 +257,32 @@ def check_scene(scene: Scene, *, steps: int = CHECK_STEPS, cache: str | os.PathL
     InputError
         Bad scene, missing FMU, ``steps < 1`` (exit 2).
     """
-    from fmpy.validation import validate_fmu
-
-    from . import export as export_mod
     from . import master
-    from .errors import InterfaceError
 
     if steps < 1:
         raise InputError(f"--steps must be >= 1, got {steps}")
     rep = CheckReport(steps=steps)
     fmus = master.resolve_fmus(scene, Path(cache) if cache is not None else None)
     parts = {role: master.Participant(role, path, key) for role, (path, key) in fmus.items()}
+    _check_validation(parts, rep, report)
+    _check_interface(scene, parts, rep, report)
+    if rep.interface:
+        rep.skipped.append("run: the interface does not fit")
+        report("run: skipped (the interface does not fit)")
+        return rep
+    try:
+        import libcosimpy  # noqa: F401
+    except ImportError:
+        rep.skipped.append("libcosim: libcosimpy is not installed (pip install libcosimpy)")
+        report("libcosim: skipped (libcosimpy is not installed)")
+        return rep
+    _check_agreement(scene, parts, rep, report, steps=steps, cache=cache, workdir=workdir)
+    return rep
 
-    # 1. validation
+
+def _check_validation(parts: dict, rep: CheckReport, report) -> None:
+    """1. every FMU through ``fmpy.validate_fmu``."""
+    from fmpy.validation import validate_fmu
     for role, p in parts.items():
         msgs = [str(m) for m in validate_fmu(str(p.path))]
         rep.validation[str(p.path)] = msgs
@@ -277,7 +290,11 @@ def check_scene(scene: Scene, *, steps: int = CHECK_STEPS, cache: str | os.PathL
         for m in msgs:
             report(f"    {m}")
 
-    # 2. interface
+
+def _check_interface(scene: Scene, parts: dict, rep: CheckReport, report) -> None:
+    """2. every difference from the coupling contract, confirmed by the master's own plan."""
+    from . import master
+    from .errors import InterfaceError
     rep.interface = interface_differences(scene, parts)
     try:
         master.plan_connections(scene, parts)
@@ -292,17 +309,11 @@ def check_scene(scene: Scene, *, steps: int = CHECK_STEPS, cache: str | os.PathL
     for line in rep.interface:
         report(f"    {line}")
 
-    # 3. orchestrator (Jacobi) vs libcosim
-    if rep.interface:
-        rep.skipped.append("run: the interface does not fit")
-        report("run: skipped (the interface does not fit)")
-        return rep
-    try:
-        import libcosimpy  # noqa: F401
-    except ImportError:
-        rep.skipped.append("libcosim: libcosimpy is not installed (pip install libcosimpy)")
-        report("libcosim: skipped (libcosimpy is not installed)")
-        return rep
+
+def _check_agreement(scene: Scene, parts: dict, rep: CheckReport, report, *, steps: int, cache, workdir) -> None:
+    """3. ``steps`` communication steps in the orchestrator (Jacobi) and in libcosim: tip z must agree."""
+    from . import export as export_mod
+    from . import master
     H = scene["run.communication_step"]
     # libcosim's fixed-step algorithm is Jacobi with the latest values held over the step
     short = scene.with_overrides([("run.coupling", "jacobi"), ("run.input_hold", "constant"),
@@ -311,7 +322,7 @@ def check_scene(scene: Scene, *, steps: int = CHECK_STEPS, cache: str | os.PathL
     if col not in parts[master.STRUCTURAL].vars:
         rep.errors.append(f"{parts[master.STRUCTURAL].label} has no output '{col}' to compare")
         report(f"run: {rep.errors[-1]}")
-        return rep
+        return
     with tempfile.TemporaryDirectory(prefix="boomsim-export-", dir=workdir) as tmp:
         exported = export_mod.export(short, tmp, cache=cache)
         try:
@@ -322,17 +333,16 @@ def check_scene(scene: Scene, *, steps: int = CHECK_STEPS, cache: str | os.PathL
         except RuntimeError as exc:
             rep.errors.append(str(exc))
             report(f"run: failed: {exc}")
-            return rep
+            return
     a, b = orch["columns"][col][1:], lc["values"][f"{master.STRUCTURAL}.{col}"]
     if len(a) != len(b) or len(a) != steps:
         rep.errors.append(f"step counts differ: orchestrator {len(a)}, libcosim {len(b)}")
         report(f"run: {rep.errors[-1]}")
-        return rep
+        return
     rep.tip_difference = max(abs(x - y) for x, y in zip(a, b))
     verdict = "ok" if rep.tip_difference <= AGREEMENT_TOL else f"exceeds {AGREEMENT_TOL:g} m"
     report(f"run: {steps} steps of {H:g} s, orchestrator (jacobi) vs libcosim (OspSystemStructure.xml): "
            f"max |d tip_deflection_z| = {rep.tip_difference:.3e} m, {verdict}")
-    return rep
 
 
 if __name__ == "__main__" and len(sys.argv) == 5 and sys.argv[1] == "--child":
