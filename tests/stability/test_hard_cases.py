@@ -40,7 +40,7 @@ pytest.importorskip("pythonfmu")
 
 from orchestrator.master import run                 # noqa: E402
 from orchestrator.scene import load_scene           # noqa: E402
-from orchestrator.signals import growth_rate          # noqa: E402
+from orchestrator.signals import growth_rate        # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENES = ROOT / "scenes"
