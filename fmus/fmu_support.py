@@ -39,8 +39,8 @@ and returns False (fmi2Discard; the instance stays usable); the other life-cycle
 unknown value reference, a type mismatch and a write to an output or after fmi2Terminate raise with a message
 naming them (fmi2Fatal: pythonfmu has no other way). The kernel's t = 0 is the ``startTime`` of
 fmi2SetupExperiment (``_start_time``, saved with the FMU state). Each ``do_step`` has a work budget
-(``_work_budget``, WORK_FLOOR): the structural kernel takes it as ``max_attempts``, the thermal kernel's
-sub-steps are counted (``ThermalFmuBase._guard_model``); past it, fmi2Discard with a log line saying why.
+(``_work_budget``, WORK_FLOOR), which the kernel's ``advance`` takes as ``max_attempts`` and enforces itself
+(raising one of the wrapper's ``BUDGET_ERRORS``); past it, fmi2Discard with a log line saying why.
 
 So bad values raise ``ValueError`` whose message names the FMI variable (the scene key) and the value. This is
 reported at the call that brought the value in (the setter) or at ``exit_initialization_mode`` (cross-checks by
@@ -99,8 +99,6 @@ INSTANTIATED, INITIALIZATION_MODE, SLAVE_INITIALIZED, TERMINATED = (
     "instantiated", "initializationMode", "slaveInitialized", "terminated")
 
 
-class WorkBudgetError(RuntimeError):
-    """A kernel used the work budget of one fmi2DoStep (raised by the thermal sub-step counter)."""
 
 #: Node-array shapes, as functions of the element count n.
 SHAPES: dict[str, Callable[[int], tuple[int, ...]]] = {
@@ -234,20 +232,6 @@ def _fmi_entry(method):
     return entry
 
 
-@functools.lru_cache(maxsize=None)
-def _keywords_of(func) -> frozenset:
-    import inspect
-    try:
-        return frozenset(inspect.signature(func).parameters)
-    except (TypeError, ValueError):
-        return frozenset()
-
-
-def _keywords(bound_method) -> frozenset:
-    """Parameter names of a (bound) method, cached per function."""
-    return _keywords_of(getattr(bound_method, "__func__", bound_method))
-
-
 class BoomFmuBase(Fmi2Slave):
     """Co-simulation slave around one boomsim kernel. Subclasses fill in the tables and the two hooks."""
 
@@ -257,6 +241,7 @@ class BoomFmuBase(Fmi2Slave):
     INPUTS: tuple[Input, ...] = ()
     OUTPUTS: tuple[Output, ...] = ()
     SOLVER_ERRORS: tuple[type[BaseException], ...] = ()
+    BUDGET_ERRORS: tuple[type[BaseException], ...] = ()    # of those, the kernel's "work budget used" errors
     kernel_time: Callable[[Any], float] | None = None   # time of a kernel state [s], checked in do_step
 
     def __init__(self, **kwargs):
@@ -274,8 +259,6 @@ class BoomFmuBase(Fmi2Slave):
         self._initialized = False
         self._fmi_state = INSTANTIATED
         self._start_time = 0.0                  # fmi2SetupExperiment's startTime: the kernel's t = 0
-        self._work_used = 0                     # step attempts of the running fmi2DoStep (thermal counter)
-        self._work_budget_now = None            # their limit while a do_step runs
         self._built_par: dict | None = None
         self._par = {p.name: (self.elements if p.name == "boom.elements" else p.default) for p in self.PARAMETERS}
         self._inputs: dict[str, np.ndarray] = {}
@@ -527,7 +510,7 @@ class BoomFmuBase(Fmi2Slave):
         if self.model is not None and (self._initialized or self._built_par == self._par):
             return
         try:
-            model = self._guard_model(self._make_model(dict(self._par)))
+            model = self._make_model(dict(self._par))
             state = model.initial_state()
         except ValueError as err:
             raise ValueError(f"{self.MODEL_NAME} '{self.instance_name}': {err}") from err
@@ -598,26 +581,11 @@ class BoomFmuBase(Fmi2Slave):
         return None
 
     def _advance(self, t_end: float, inputs, budget: int | None):
-        """The kernel's advance within ``budget`` step attempts (hook; the structural kernel takes
-        max_attempts, the thermal kernel is counted through ``_guard_model``)."""
-        if budget is not None and "max_attempts" in _keywords(self.model.advance):
-            return self.model.advance(self.state, t_end, inputs, max_attempts=budget)
-        self._work_used, self._work_budget_now = 0, budget
-        try:
+        """The kernel's advance within ``budget`` step attempts (None: a kernel without a step length, whose
+        advance is a fixed amount of work and takes no budget)."""
+        if budget is None:
             return self.model.advance(self.state, t_end, inputs)
-        finally:
-            self._work_budget_now = None
-
-    def _guard_model(self, model):
-        """Hook: wrap a kernel whose advance takes no budget so that it counts its work (see ThermalFmuBase)."""
-        return model
-
-    def _count_work(self):
-        """One step attempt of the running fmi2DoStep; raises WorkBudgetError past its budget."""
-        self._work_used += 1
-        if self._work_budget_now is not None and self._work_used > self._work_budget_now:
-            raise WorkBudgetError(f"stopped after {self._work_budget_now} sub-step attempts, the work budget of "
-                                  f"one fmi2DoStep")
+        return self.model.advance(self.state, t_end, inputs, max_attempts=budget)
 
     @_fmi_entry
     def do_step(self, current_time: float, step_size: float) -> bool:
@@ -645,9 +613,9 @@ class BoomFmuBase(Fmi2Slave):
         kernel_inputs = self._kernel_inputs({name: np.array(self._effective_input(name)) for name in self._inputs})
         try:
             state = self._advance(t_end, kernel_inputs, budget[3] if budget is not None else None)
-        except self.SOLVER_ERRORS + (WorkBudgetError,) as err:
+        except self.SOLVER_ERRORS as err:
             why = ""
-            if isinstance(err, WorkBudgetError) or "budget" in type(err).__name__.lower():
+            if isinstance(err, self.BUDGET_ERRORS):
                 why = (f" Work budget: {budget[3]} step attempts for this step ({WORK_FLOOR} + {WORK_PER_STEP} "
                        f"per {budget[0]} = {budget[1]!r} s); a value that makes the steps collapse (a tiny hub "
                        f"mass, a huge heat flux) or a communication step too long for it.") if budget else ""
@@ -814,17 +782,6 @@ class ThermalFmuBase(BoomFmuBase):
     @staticmethod
     def kernel_time(state):
         return state.t
-
-    def _guard_model(self, model):
-        # TubeHeat.advance takes no budget: count its sub-step attempts (accepted and rejected, each one call of
-        # _substep) for this instance, so that do_step can stop it (WorkBudgetError, the state not advanced).
-        substep = getattr(model, "_substep", None)
-        if substep is not None:
-            def counted(*args, **kwargs):
-                self._count_work()
-                return substep(*args, **kwargs)
-            model._substep = counted
-        return model
 
     def _kernel_outputs(self):
         # The published fields only: the powers and energy of TubeHeat.outputs are not FMU outputs.

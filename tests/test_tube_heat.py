@@ -732,3 +732,18 @@ def test_kernel_coupled_to_one_mode_beam_flutters_only_for_positive_incidence():
         coarse, fine = coupled_one_mode_growth(beta, 1.0), coupled_one_mode_growth(beta, 0.5)
         assert np.sign(coarse) == np.sign(fine) == sign
         assert (4 * fine - coarse) / 3 == pytest.approx(predicted, rel=0.02)
+
+
+def test_work_budget_stops_advance_with_the_state_unchanged():
+    """max_attempts bounds one advance call (the FMU's hang guard): 10 s with sub-steps of at most
+    solver.thermal_max_step = 0.1 s needs >= 100 attempts, so a budget of 5 raises ThermalWorkBudgetError naming
+    it; the same call with a budget of 1000 reaches 10 s."""
+    from fmus.thermal.tube_heat import ThermalWorkBudgetError
+
+    model = TubeHeat(ThermalConfig(elements=4, initial_length=1.0, max_time_step=0.1))
+    state = model.initial_state()
+    inputs = ThermalInputs(straight(4), 1.0, 0.0)
+    with pytest.raises(ThermalWorkBudgetError, match="5 sub-step attempts"):
+        model.advance(state, 10.0, inputs, max_attempts=5)
+    assert state.t == 0.0
+    assert model.advance(state, 10.0, inputs, max_attempts=1000).t == pytest.approx(10.0, abs=1e-12)

@@ -118,6 +118,7 @@ class BoomStructureFmu(support.BoomFmuBase):
     INPUTS = STRUCTURAL_INPUTS
     OUTPUTS = STRUCTURAL_OUTPUTS
     SOLVER_ERRORS = (assembly.StructuralSolverError,)
+    BUDGET_ERRORS = (assembly.StructuralWorkBudgetError,)
     CONFIG_TYPE = assembly.StructuralConfig
     NOT_EXPOSED = frozenset()
 

@@ -39,6 +39,7 @@ class BoomThermalFmu(support.ThermalFmuBase):
     CONFIG_TYPE = tube_heat.ThermalConfig
     INPUTS_TYPE = tube_heat.ThermalInputs
     SOLVER_ERRORS = (tube_heat.ThermalSolverError,)
+    BUDGET_ERRORS = (tube_heat.ThermalWorkBudgetError,)
 
     def _make_model(self, par):
         return tube_heat.TubeHeat(tube_heat.ThermalConfig(**self.config_kwargs(par)))

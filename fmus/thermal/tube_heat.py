@@ -124,6 +124,10 @@ class ThermalSolverError(RuntimeError):
     """The thermal time integration failed (Newton did not converge even with tiny sub-steps)."""
 
 
+class ThermalWorkBudgetError(ThermalSolverError):
+    """``advance`` used its ``max_attempts`` budget of sub-step attempts before t_end (the state is not advanced)."""
+
+
 def _bad(field_name, rule, value, unit=""):
     key = SCENE_KEYS.get(field_name, field_name)
     unit = f" {unit}" if unit else ""
@@ -729,7 +733,8 @@ class TubeHeat:
             return None
         return X_new, Xd + dd / th
 
-    def advance(self, state: ThermalState, t_end: float, inputs: ThermalInputs) -> ThermalState:
+    def advance(self, state: ThermalState, t_end: float, inputs: ThermalInputs, *,
+                max_attempts: int | None = None) -> ThermalState:
         """Integrate from state.t to t_end with the inputs held (L linear in t with the given rate).
 
         Parameters
@@ -740,6 +745,9 @@ class TubeHeat:
             End time [s], >= state.t.
         inputs : ThermalInputs
             rz, L and dL/dt at state.t.
+        max_attempts : int, optional
+            Work budget: the most sub-step attempts (accepted and rejected) this call may make, so that a caller
+            (the FMU's fmi2DoStep) cannot hang; None: no limit.
 
         Returns
         -------
@@ -752,6 +760,8 @@ class TubeHeat:
             Invalid inputs (named) or t_end < state.t.
         ThermalSolverError
             Newton failed even with sub-steps below MIN_TIME_STEP.
+        ThermalWorkBudgetError
+            ``max_attempts`` sub-step attempts did not reach t_end.
         """
         cfg = self.config
         L0, Ld = self._check_inputs(inputs)
@@ -806,6 +816,10 @@ class TubeHeat:
                     h, landing = 0.5 * remaining, False
                 else:
                     h, landing = hmax, False
+                if max_attempts is not None and substeps + rejected >= max_attempts:
+                    raise ThermalWorkBudgetError(f"thermal solver stopped after {max_attempts} sub-step attempts "
+                                                 f"(the work budget of one call) at t = {t:.9g} s, "
+                                                 f"{t_end - t:.3g} s short of t_end")
                 l_theta = (L0 + Ld * (t + th * h - t0)) / n
                 result = self._substep(X, Xd, h, l_theta, l_dot, R) if l_theta > 0 else None
                 if result is None:
