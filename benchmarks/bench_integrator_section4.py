@@ -23,7 +23,7 @@ import numpy as np                                                      # noqa: 
 from fmus.structural.assembly import BoomStructure, StructuralConfig    # noqa: E402
 
 SPIN_3RPM = 3.0 * 2.0 * np.pi / 60.0
-CALLBACKS = ("forces", "saddle_values", "saddle_matrix", "mass_product", "constraint_residual", "constraints",
+CALLBACKS = ("forces", "saddle_values", "mass_product", "constraint_residual", "constraints",
              "mass", "rotation", "constraint_velocity_rhs", "constraint_acceleration_rhs")
 
 

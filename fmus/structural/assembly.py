@@ -524,13 +524,6 @@ class _BoomProblem:
                                   nb.form_b, nb.hessian_nonzero, nb.width, nb.G_nonzero, nb.fixed_mass_values,
                                   nb.slot, nb.nnz, nb.diag_slots)
 
-    def saddle_matrix(self, q, v, lam, t, cM, cC, cK):
-        """[[S, Phi_q^T], [Phi_q, 0]] as a CSC matrix (``saddle_values`` on the fixed pattern) and diag(S)."""
-        m = self.m
-        data, diag_S = self.saddle_values(q, v, lam, t, cM, cC, cK)
-        A = sp.csc_matrix((data, m.saddle_indices, m.saddle_indptr), shape=(m.n_coords + m.n_constraints,) * 2)
-        return A, diag_S
-
     def rotation(self, q, t):
         """Hub frame [u, v, (r_j - r_i)/L-bar] (3 x 3) at (q, t), or None for a clamped hub.
 
@@ -708,7 +701,6 @@ class BoomStructure:
         T = N + mc
         uniq, self.saddle_slot = np.unique(cols.astype(np.int64) * T + rows, return_inverse=True)
         self.saddle_indices = (uniq % T).astype(np.int32)
-        self.saddle_indptr = np.searchsorted(uniq // T, np.arange(T + 1)).astype(np.int32)
         self.saddle_nnz = len(uniq)
         diag_keys = np.arange(N, dtype=np.int64) * T + np.arange(N)
         self.saddle_diag_slots = np.searchsorted(uniq, diag_keys)
