@@ -18,16 +18,8 @@
 #include <string.h>
 #include <unistd.h>
 #include "fmi2Functions.h"
+#include "host_logger.h"
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...) {
-    va_list args;
-    va_start(args, message);
-    fprintf(stderr, "[%s %d] ", name ? name : "", (int)status);
-    vfprintf(stderr, message, args);
-    fprintf(stderr, "\n");
-    va_end(args);
-}
 
 #define LOAD(T, f) T *f = (T *)dlsym(lib, #f); if (!f) { fprintf(stderr, "missing %s\n", #f); return 2; }
 #define CHECK(call) if ((call) > fmi2Warning) { fprintf(stderr, "%s failed\n", #call); return 4; }

@@ -40,6 +40,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 #include "fmi2Functions.h"
+#include "host_logger.h"
 
 #define MAXV 4096
 
@@ -60,15 +61,6 @@ static int midpoint = 0;
 
 enum { CMD_EXIT_INIT = 1, CMD_SET = 2, CMD_STEP = 3, CMD_GET = 4, CMD_QUIT = 5 };
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...) {
-    va_list args;
-    va_start(args, message);
-    fprintf(stderr, "[%s %d] ", name ? name : "", (int)status);
-    vfprintf(stderr, message, args);
-    fprintf(stderr, "\n");
-    va_end(args);
-}
 
 static int read_all(int fd, void *buf, size_t n) {
     char *p = buf;

@@ -14,16 +14,8 @@
 #include <stdlib.h>
 #include <unistd.h>
 #include "fmi2Functions.h"
+#include "host_logger.h"
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...) {
-    va_list args;
-    va_start(args, message);
-    fprintf(stderr, "[%s %d] ", name ? name : "", (int)status);
-    vfprintf(stderr, message, args);
-    fprintf(stderr, "\n");
-    va_end(args);
-}
 
 typedef struct {
     fmi2Component c;
