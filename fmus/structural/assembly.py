@@ -32,15 +32,14 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
-from fmus.structural import ancf_beam, beam_mesh, jit_cache, rigid_hub, sections
+from fmus.structural import ancf_beam, beam_mesh, compiled_advance, jit_cache, rigid_hub, sections
 from fmus.structural.deployment import DeploymentProfile
 from fmus.structural.generalized_alpha import (AlphaState, GeneralizedAlpha, NewtonFailure, SaddleLayout,
                                                WorkBudgetExceeded)
 
 HUB_MODES = ("clamped", "free", "spin-driven")
-KERNEL_MODULE = "beam_kernels_nb"   # the compiled problem side, loaded through jit_cache
-KERNEL_LABEL = "structural kernel"
-KERNEL_COMPILE_SECONDS = 25.0       # first-ever compile of beam_kernels_nb: 17-34 s measured (2 shared cores)
+KERNEL_MODULE = "beam_kernels_nb"   # the compiled problem side, loaded through jit_cache (its group: step_nb,
+                                    # the whole advance, and saddle_lu_nb)
 ROOT_JOINTS = ("paper", "clamped-section")
 SPIN_STARTS = ("rigid", "steady")
 SECTIONS = ("tube", "rectangle")
@@ -55,8 +54,8 @@ H_MIN_FRACTION_ADAPTIVE = 2.0**-20   # the same with adaptive steps: the error c
 def load_kernels(announce=None) -> jit_cache.Loaded:
     """The compiled structural kernel through jit_cache (once per process; ``announce(line)`` is told before a
     first-ever compile).  ``.module`` is None where numba cannot be used; ``.message`` says why or what happened."""
-    return jit_cache.load(KERNEL_MODULE, announce=announce, expected_seconds=KERNEL_COMPILE_SECONDS,
-                          label=KERNEL_LABEL)
+    return jit_cache.load(KERNEL_MODULE, announce=announce, expected_seconds=jit_cache.STRUCTURAL_COMPILE_SECONDS,
+                          label=jit_cache.STRUCTURAL_LABEL, group=jit_cache.STRUCTURAL_GROUP)
 
 
 class StructuralSolverError(RuntimeError):
@@ -268,16 +267,25 @@ class _CompiledPath:
         self._rows_l = None         # the length A holds (the tangent's row matrices, built only when needed)
         self._t = None              # (t, (l, inertia)) of the last call
 
+    def thermal_parts(self, problem):
+        """KT_parts for the problem's held temperatures (a new array whenever they changed)."""
+        key = problem._temperature_key
+        if key != self._key:
+            inp = problem.inputs
+            parts = self.model.elements.thermal_matrix_parts(inp.T0, inp.T1, inp.T2)
+            self.KT_parts = np.ascontiguousarray(np.stack(parts), dtype=float)
+            self._state = None
+            self._t = None
+            self._key = key
+        return self.KT_parts
+
     def at(self, t, problem):
         key = problem._temperature_key if self.thermal else None
         cached = self._t
         if cached is not None and (cached[0] == t or not self.moving) and key == self._key:
             return cached[1]
-        if self.thermal and key != self._key:
-            inp = problem.inputs
-            parts = self.model.elements.thermal_matrix_parts(inp.T0, inp.T1, inp.T2)
-            self.KT_parts = np.ascontiguousarray(np.stack(parts), dtype=float)
-            self._state = None
+        if self.thermal:
+            self.thermal_parts(problem)
         self._key = key
         L, L_d, L_dd = self.model.length(t)
         n = self.n
@@ -672,6 +680,18 @@ class BoomStructure:
             if compiled and self.kernel_status.module is None:
                 raise RuntimeError(f"compiled structural kernels requested, but {self.kernel_status.message}")
         self.problem = _BoomProblem(self, self.kernel_status.module)
+        # production: the whole advance as one compiled call (compiled_advance); the integrator's Python loop is
+        # the reference and the fallback
+        self.stepper = None
+        if self.kernel_status.module is not None and compiled_advance.unsupported(self) is None:
+            self.stepper = compiled_advance.CompiledAdvance(self, jit_cache.load("step_nb",
+                                                                                 group=jit_cache.STRUCTURAL_GROUP).module)
+
+    def reset_solver_cache(self):
+        """Forget the modified-Newton LU (kept across advance calls by the integrator or the compiled stepper)."""
+        self.integrator.reset_cache()
+        if self.stepper is not None:
+            self.stepper.reset()
 
     # ---- helpers
     def length(self, t):
@@ -1038,12 +1058,16 @@ class BoomStructure:
         # test_boom_dynamics.py) and keep the unweighted test: weighted, the steady-spin run's |H - H0| / |H0|
         # rose from 1.3e-9 to 9.5e-9
         try:
-            alpha, stats = self.integrator.advance(self.problem, state.alpha, t_end, h,
-                                                   h_min=h * (H_MIN_FRACTION_ADAPTIVE if adaptive
-                                                              else H_MIN_FRACTION),
-                                                   tolerance=self.config.step_tolerance if adaptive else None,
-                                                   error_scale=self.error_scale if adaptive else None,
-                                                   max_attempts=max_attempts)
+            h_min = h * (H_MIN_FRACTION_ADAPTIVE if adaptive else H_MIN_FRACTION)
+            tolerance = self.config.step_tolerance if adaptive else None
+            if self.stepper is not None:
+                alpha, stats = self.stepper.advance(state.alpha, t_end, h, h_min=h_min, tolerance=tolerance,
+                                                    max_attempts=max_attempts)
+            else:
+                alpha, stats = self.integrator.advance(self.problem, state.alpha, t_end, h, h_min=h_min,
+                                                       tolerance=tolerance,
+                                                       error_scale=self.error_scale if adaptive else None,
+                                                       max_attempts=max_attempts)
         except WorkBudgetExceeded as exc:
             raise StructuralWorkBudgetError(f"structural solver stopped: {exc}") from exc
         except NewtonFailure as exc:

@@ -144,8 +144,8 @@ class BoomStructureFmu(support.BoomFmuBase):
         return state.alpha.t
 
     def _reset_solver_caches(self):
-        # The modified-Newton factorisation is kept in the integrator, not in StructuralState. Saving a state
+        # The modified-Newton factorisation is kept by the solver, not in StructuralState. Saving a state
         # therefore restarts Newton with a fresh matrix, which moves the continuing trajectory by no more than
         # the Newton tolerance. Without this reset a rollback would not be exact.
         if self.model is not None:
-            self.model.integrator.reset_cache()
+            self.model.reset_solver_cache()

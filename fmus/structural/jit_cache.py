@@ -6,10 +6,16 @@ compiled again each time (seconds). ``load(name)`` therefore copies ``fmus/struc
 ``$BOOMSIM_CACHE/jit/<name>-<sha256[:16]>/`` (default ``~/.cache/boomsim``; ``$BOOMSIM_JIT_CACHE`` overrides) and imports it from there under the
 module name ``boomsim_jit_<name>_<hash>``: one compile per machine and source version, then a warm import.
 
+Modules that call each other's kernels are loaded as one *group*: ``load(name, group=(...))`` copies every member
+into one package folder ``boomsim_jit_<first>_<hash>/`` (the hash over all members, so that a change in a callee,
+which numba's per-file cache index does not see, gives a new folder), and the members import each other
+relatively (``from . import saddle_lu_nb``; the same line works in the repository's ``fmus.structural``). A group
+is loaded, warmed up and announced once per process, whichever member is asked for first.
+
 This is infrastructure beside the kernels, not a kernel: it does the file I/O so that they need none. A compiled
-module must be self-contained (it imports only numpy, numba and the standard library) and define
-``warm_up()``, which calls every kernel once on small inputs, so that compiling happens at load, not inside the
-first time step.
+module must be self-contained (it imports only numpy, numba, the standard library and members of its group) and
+define ``warm_up()``, which calls every kernel once on small inputs, so that compiling happens at load, not
+inside the first time step.
 
 ``load`` never raises for a missing or broken numba: it returns a ``Loaded`` with ``module=None`` and a
 ``message`` saying why, and the caller runs the numpy reference kernel instead. ``BOOMSIM_NUMBA=0`` in the
@@ -29,6 +35,10 @@ from types import ModuleType
 
 HERE = Path(__file__).resolve().parent
 DISABLE_VARIABLE = "BOOMSIM_NUMBA"    # "0": use the numpy kernels
+# the structural kernels, compiled and loaded together (step_nb calls the other two)
+STRUCTURAL_GROUP = ("beam_kernels_nb", "saddle_lu_nb", "step_nb")
+STRUCTURAL_LABEL = "structural kernel"
+STRUCTURAL_COMPILE_SECONDS = 60.0     # first-ever compile of the group on 2 shared cores (measured: README)
 
 
 @dataclass(frozen=True)
@@ -52,80 +62,102 @@ def cache_root() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "boomsim"
 
 
-def _stable_copy(source: Path, digest: str) -> Path | None:
-    """The cache copy of ``source`` (written atomically if missing); None if the cache cannot be written."""
-    folder = cache_root() / "jit" / f"{source.stem}-{digest}"
-    target = folder / f"boomsim_jit_{source.stem}_{digest}.py"
-    if target.is_file() and hashlib.sha256(target.read_bytes()).hexdigest()[:16] == digest:
-        return target
+def _stable_copy(sources: list[Path], digest: str) -> Path | None:
+    """The cache package holding copies of ``sources`` (written atomically where missing or different); None if
+    the cache cannot be written."""
+    stem = f"boomsim_jit_{sources[0].stem}_{digest}"
+    package = cache_root() / "jit" / f"{sources[0].stem}-{digest}" / stem
+    files = [(package / "__init__.py", b"")] + [(package / f.name, f.read_bytes()) for f in sources]
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
-            f.write(source.read_bytes())
-        os.replace(tmp, target)
+        package.mkdir(parents=True, exist_ok=True)
+        for target, code in files:
+            if target.is_file() and target.read_bytes() == code:
+                continue
+            fd, tmp = tempfile.mkstemp(dir=package, suffix=".tmp")
+            with os.fdopen(fd, "wb") as f:
+                f.write(code)
+            os.replace(tmp, target)
     except OSError:
         return None
-    return target
+    return package
 
 
-def _has_index(target: Path) -> bool:
-    """True if numba has cached anything for this copy (its ``__pycache__`` holds ``.nbi`` index files)."""
-    cache = target.parent / "__pycache__"
-    return cache.is_dir() and any(cache.glob(f"{target.stem}.*.nbi"))
+def _has_index(package: Path, members) -> bool:
+    """True if numba has cached every member of this copy (its ``__pycache__`` holds ``.nbi`` index files)."""
+    cache = package / "__pycache__"
+    return cache.is_dir() and all(any(cache.glob(f"{m}.*.nbi")) for m in members)
 
 
-def load(name: str, announce=None, expected_seconds: float | None = None, label: str | None = None) -> Loaded:
+def load(name: str, announce=None, expected_seconds: float | None = None, label: str | None = None,
+         group: tuple[str, ...] | None = None) -> Loaded:
     """Import the compiled kernel module ``fmus/structural/<name>.py`` (once per process) and warm it up.
 
-    ``announce(line)``, if given, is called before a first-ever compile with "compiling the <label>, once per
-    machine: ~N s" (label default "<name> kernel", N = ``expected_seconds``), so that a user sees why the first
-    run waits.  The result is kept per process: later calls return it without announcing again.
+    ``group``: the modules compiled together with ``name`` (``name`` among them; default ``(name,)``), loaded as
+    one package on the first call for any member.  ``announce(line)``, if given, is called before a first-ever
+    compile with "compiling the <label>, once per machine: ~N s" (label default "<name> kernel", N =
+    ``expected_seconds``), so that a user sees why the first run waits.  The result is kept per process: later
+    calls return it without announcing again.
     """
+    group = tuple(group) if group else (name,)
+    if name not in group:
+        raise ValueError(f"{name!r} is not in its group {group!r}")
     if name in _LOADED:
         return _LOADED[name]
     if os.environ.get(DISABLE_VARIABLE, "1").strip() == "0":
-        result = Loaded(None, message=f"{DISABLE_VARIABLE}=0: the numpy kernels are used")
+        results = {m: Loaded(None, message=f"{DISABLE_VARIABLE}=0: the numpy kernels are used") for m in group}
     else:
-        result = _import(name, announce, expected_seconds, label or f"{name} kernel")
-    _LOADED[name] = result
-    return result
+        results = _import(group, announce, expected_seconds, label or f"{name} kernel")
+    _LOADED.update(results)
+    return results[name]
 
 
-def _import(name, announce, expected_seconds, label) -> Loaded:
+def _import(group, announce, expected_seconds, label) -> dict[str, Loaded]:
+    def failed(message):
+        return {m: Loaded(None, message=message) for m in group}
     try:
         import numba  # noqa: F401
     except Exception as exc:   # ImportError, or a numba/llvmlite that fails to load
-        return Loaded(None, message=f"numba is not importable ({exc}); the numpy kernels are used, at "
-                                    f"their (several times lower) speed")
-    source = HERE / f"{name}.py"
-    code = source.read_bytes()
-    digest = hashlib.sha256(code).hexdigest()[:16]
-    target = _stable_copy(source, digest)
+        return failed(f"numba is not importable ({exc}); the numpy kernels are used, at their (several times "
+                      f"lower) speed")
+    sources = [HERE / f"{m}.py" for m in group]
+    h = hashlib.sha256()
+    for f in sources:
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    digest = h.hexdigest()[:16]
+    package = _stable_copy(sources, digest)
     note = ""
-    if target is None:
-        target = source
+    if package is None:
         note = (f" (the cache folder {cache_root()} is not writable: the kernel is compiled in every process; "
                 f"set BOOMSIM_CACHE to a writable folder)")
-    module_name = f"boomsim_jit_{name}_{digest}"
-    compiled_now = not _has_index(target)
+    compiled_now = package is None or not _has_index(package, group)
     if compiled_now and announce is not None:
         about = f": ~{expected_seconds:.0f} s" if expected_seconds else ""
         announce(f"compiling the {label}, once per machine{about}")
     start = time.perf_counter()
+    modules = {}
     try:
-        spec = importlib.util.spec_from_file_location(module_name, target)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[module_name] = module
-        spec.loader.exec_module(module)
-        module.warm_up()
+        if package is None:
+            # not writable: the repository's package itself (numba then caches nowhere and compiles each time)
+            for m in group:
+                modules[m] = importlib.import_module(f"fmus.structural.{m}")
+        else:
+            pkg_name = package.name
+            if pkg_name not in sys.modules:
+                spec = importlib.util.spec_from_file_location(pkg_name, package / "__init__.py",
+                                                              submodule_search_locations=[str(package)])
+                pkg = importlib.util.module_from_spec(spec)
+                sys.modules[pkg_name] = pkg
+                spec.loader.exec_module(pkg)
+            for m in group:
+                modules[m] = importlib.import_module(f"{pkg_name}.{m}")
+        for m in group:
+            modules[m].warm_up()
     except Exception as exc:
-        sys.modules.pop(module_name, None)
-        return Loaded(None, message=f"the compiled {label} ({name}) failed to load ({type(exc).__name__}: {exc}); "
-                                    f"the numpy kernels are used")
+        return failed(f"the compiled {label} ({', '.join(group)}) failed to load ({type(exc).__name__}: {exc}); "
+                      f"the numpy kernels are used")
     seconds = time.perf_counter() - start
     if compiled_now:
         message = f"compiled the {label}, once per machine: {seconds:.1f} s{note}"
     else:
-        message = f"loaded the compiled {label} from {target.parent} in {seconds:.2f} s{note}"
-    return Loaded(module, compiled_now=compiled_now, seconds=seconds, message=message)
+        message = f"loaded the compiled {label} from {package.parent} in {seconds:.2f} s{note}"
+    return {m: Loaded(modules[m], compiled_now=compiled_now, seconds=seconds, message=message) for m in group}

@@ -90,13 +90,30 @@ def factor(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol):
     U[info-1, info-1] is exactly zero).
     """
     n = lay[H_N]
+    N = n + lay[H_M]
+    ld = 2 * lay[H_KL] + lay[H_KU] + 1
+    lu = np.empty((N, ld))
+    piv = np.empty(N, dtype=np.int64)
+    d = np.empty(N)
+    fl = np.empty(2 + N + values.size)
+    floor_unit = np.empty(n)
+    info = factor_into(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol, lu, piv, d, fl, floor_unit)
+    return lu, piv, d, fl, floor_unit, info
+
+
+@njit(cache=True)
+def factor_into(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol, lu, piv, d, fl, floor_unit):
+    """``factor`` into given arrays (lu (N, 2 kl + ku + 1), piv (N,), d (N,), fl (2 + N + nnz,), floor_unit (n,),
+    any content: overwritten); returns LAPACK's info.  The compiled step keeps one set across steps."""
+    n = lay[H_N]
     m = lay[H_M]
     kl = lay[H_KL]
     ku = lay[H_KU]
     N = n + m
     nnz = values.size
     rows, cols, pos_lu, prow, csr_index, indices, indptr, order, g_index, g_rows, g_cols = _parts(lay)
-    d = np.ones(N)
+    for i in range(N):
+        d[i] = 1.0
     if equilibrate:
         big = 0.0
         for i in range(n):
@@ -121,8 +138,9 @@ def factor(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol):
     for k in range(nnz):
         data[k] = values[k] * d[rows[k]] * d[cols[k]]
     ld = 2 * kl + ku + 1
-    lu = np.zeros((N, ld))
     flat = lu.reshape(N * ld)
+    for k in range(N * ld):
+        flat[k] = 0.0
     rowsum = np.zeros(N)
     for k in range(nnz):
         flat[pos_lu[k]] = data[k]
@@ -131,19 +149,15 @@ def factor(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol):
     for i in range(N):
         if rowsum[i] > normA:
             normA = rowsum[i]
-    fl = np.empty(2 + N + nnz)
     fl[0] = normA
     fl[1] = tol
     for i in range(N):
         fl[2 + i] = d[order[i]]
     for k in range(nnz):
         fl[2 + N + k] = data[csr_index[k]]
-    floor_unit = np.empty(n)
     for i in range(n):
         floor_unit[i] = floor_coef * abs(diag_S[i] * diag_factor) + DIAG_FLOOR
-    piv = np.empty(N, dtype=np.int64)
-    info = _gbtf2(lu, piv, N, kl, ku)
-    return lu, piv, d, fl, floor_unit, info
+    return _gbtf2(lu, piv, N, kl, ku)
 
 
 @njit(cache=True)

@@ -21,13 +21,12 @@ from fmus.structural import jit_cache
 LINEAR_BACKWARD_ERROR_TOL = 1e-11   # normwise backward error of one LU solve; one refinement step, then fail
 DIAG_FLOOR = 1e-300                 # floor of |diagonal| in the equilibration (a coordinate with no mass/stiffness)
 KERNEL_MODULE = "saddle_lu_nb"      # the compiled kernels (fmus/structural/saddle_lu_nb.py)
-EXPECTED_COMPILE_SECONDS = 8        # first-ever compile of KERNEL_MODULE, measured ~7 s on a loaded 2-core machine
 
 
 def kernels(announce=None):
     """The compiled kernel module, or None (numba missing, BOOMSIM_NUMBA=0, or the kernels failed to load)."""
-    return jit_cache.load(KERNEL_MODULE, announce, EXPECTED_COMPILE_SECONDS,
-                          label="structural integrator kernel").module
+    return jit_cache.load(KERNEL_MODULE, announce, jit_cache.STRUCTURAL_COMPILE_SECONDS,
+                          label=jit_cache.STRUCTURAL_LABEL, group=jit_cache.STRUCTURAL_GROUP).module
 
 
 class NewtonFailure(RuntimeError):

@@ -1,0 +1,189 @@
+"""The boom's advance over one communication step as one compiled call (step_nb), seen from Python.
+
+``CompiledAdvance.advance`` has the signature, results and exceptions of ``GeneralizedAlpha.advance`` for the
+boom problem: it packs the model's constants once (``__init__``), the held inputs per call, the state in and out,
+and turns the kernel's status codes into the integrator's NewtonFailure / WorkBudgetExceeded with the same
+messages.  It is the production path of ``BoomStructure.advance`` when numba loads the structural kernels; the
+integrator's Python loop (``GeneralizedAlpha.advance``) stays the reference, on numpy or on the per-call
+kernels, and the fallback (tests/test_compiled_advance.py compares them).  The modified-Newton LU lives here,
+across calls; ``reset()`` drops it (what ``GeneralizedAlpha.reset_cache`` is for the Python loop).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from fmus.structural.generalized_alpha import (AdvanceStats, AlphaState, GeneralizedAlpha, NewtonFailure,
+                                               StepController, WorkBudgetExceeded)
+from fmus.structural.saddle_solvers import DIAG_FLOOR, LINEAR_BACKWARD_ERROR_TOL
+
+HUB_MODE = {"clamped": 0, "free": 1, "spin-driven": 2}      # step_nb.HUB_*
+
+# the method constants step_nb holds as literals (numba folds them), with the Python class they mirror
+_CONSTANTS = {"SLACK": StepController, "SAFETY": StepController, "GROW_MAX": StepController,
+              "GROW_MIN": StepController, "KEEP": StepController, "SHRINK_MIN": StepController,
+              "SHRINK_MAX": StepController, "ERROR_EXPONENT": StepController,
+              "THETA_DIVERGE": GeneralizedAlpha, "ROUNDOFF_FACTOR": GeneralizedAlpha,
+              "NOISE_FACTOR": GeneralizedAlpha, "NOISE_TOL_FRACTION": GeneralizedAlpha,
+              "EXTRAPOLATE_MIN_DALPHA": GeneralizedAlpha, "ROTATION_NEGLIGIBLE": GeneralizedAlpha,
+              "H_RELATIVE_MATCH": GeneralizedAlpha}
+
+
+def _f(x):
+    return np.ascontiguousarray(x, dtype=float)
+
+
+def _i(x):
+    return np.ascontiguousarray(x, dtype=np.int64)
+
+
+def unsupported(model) -> str | None:
+    """Why the compiled advance cannot run this model (None: it can)."""
+    ga = model.integrator
+    if not model.problem.compiled:
+        return "the structural kernels are not compiled"
+    if not (ga.scaled and ga.modified_newton and ga.equilibrate):
+        return "the integrator is not in its production setting (scaled, modified Newton, equilibrated)"
+    return None
+
+
+class CompiledAdvance:
+    """``advance`` of a BoomStructure's problem in one step_nb call per communication step."""
+
+    def __init__(self, model, module):
+        for name, owner in _CONSTANTS.items():
+            if getattr(module, name) != getattr(owner, name):
+                raise RuntimeError(f"step_nb.{name} = {getattr(module, name)!r} differs from "
+                                   f"{owner.__name__}.{name} = {getattr(owner, name)!r}")
+        if module.DIAG_FLOOR != DIAG_FLOOR:
+            raise RuntimeError("step_nb.DIAG_FLOOR differs from saddle_solvers.DIAG_FLOOR")
+        k = module
+        self.k = k
+        self.model = model
+        c = model.config
+        ga = model.integrator
+        problem = model.problem
+        nb = problem._nb
+        lay = model.saddle_layout
+        n, nc, m = c.elements, model.n_coords, model.n_constraints
+        ip = np.zeros(k.I_SIZE, dtype=np.int64)
+        ip[k.I_N], ip[k.I_OFF], ip[k.I_NC], ip[k.I_M] = n, model.beam_slice.start, nc, m
+        ip[k.I_TIP0], ip[k.I_HUB] = model.tip_slice.start, HUB_MODE[c.hub]
+        ip[k.I_THERMAL], ip[k.I_MOVING] = int(model.thermal), int(model.moving)
+        ip[k.I_MAXIT], ip[k.I_WIDTH], ip[k.I_NNZ] = ga.max_iterations, model.constraint_width, model.saddle_nnz
+        ip[k.I_REFRESH], ip[k.I_REFRESH_AFTER] = ga.refresh_iterations, ga.REFRESH_AFTER_ITERATIONS
+        fp = np.zeros(k.F_SIZE)
+        fp[k.F_AM], fp[k.F_AF], fp[k.F_BETA], fp[k.F_GAMMA] = ga.alpha_m, ga.alpha_f, ga.beta, ga.gamma
+        fp[k.F_TOL], fp[k.F_FORCE_TOL], fp[k.F_LINEAR_TOL] = ga.tol, ga.force_tol, LINEAR_BACKWARD_ERROR_TOL
+        fp[k.F_TIP_MASS], fp[k.F_HEIGHT] = c.tip_mass, c.hub_height
+        fp[k.F_SPIN_RATE] = c.spin_rate if c.hub == "spin-driven" else 0.0
+        prof = model.profile
+        fp[k.F_L0], fp[k.F_SPEED], fp[k.F_FINAL], fp[k.F_ACCEL] = (prof.initial_length, prof.speed,
+                                                                  prof.final_length, prof.acceleration)
+        if prof.moving:
+            fp[k.F_T1], fp[k.F_T2], fp[k.F_T3], fp[k.F_V] = prof._phases()
+        self.ip, self.fp = ip, fp
+        model.error_scale(0.0)                      # builds its (fixed, slope) parts
+        fixed, slope = model._error_scale_parts
+        self.model_arrays = (
+            _f(nb.Kg_parts), _f(nb.K0_parts), _f(nb.S_sec), _f(nb.l_power), _f(nb.Mxi), _f(nb.phipsi),
+            _f(nb.phiddot), _f(nb.Ak), _f(nb.hub_mass), _f(model.qh0), _i(nb.H_rows), _i(nb.H_cols), _f(nb.H_vals),
+            _f(nb.form_b), _f(nb.form_c), _f(nb.sgn), _f(nb.hessian_nonzero), _i(nb.G_nonzero),
+            _f(nb.fixed_mass_values), _i(nb.slot), _i(nb.diag_slots), lay.packed(k.lu),
+            _i(problem.rotating_triples), _f(fixed), _f(slope))
+        self.time_buffers = (np.zeros_like(nb.Kg), np.zeros_like(nb.K0), np.zeros((8, 8)), np.zeros_like(nb.T8),
+                             np.zeros((8, 8)), np.zeros_like(nb.A), np.zeros(k.T_SIZE))
+        N = nc + m
+        self.cache = (np.zeros((N, 2 * lay.kl + lay.ku + 1)), np.zeros(N, dtype=np.int64), np.ones(N),
+                      np.zeros(2 + N + len(lay.rows)), np.zeros(nc), np.eye(3))
+        self.cst = np.zeros(k.C_SIZE)
+        self._no_jerk = np.zeros(nc)
+        self._torque_flag = np.zeros(1)
+        self._kt = None             # the thermal parts array the time buffers were built with
+        self.stats = np.zeros(k.ST_SIZE)
+
+    def reset(self):
+        """Forget the modified-Newton LU (a restored FMU state starts with a fresh matrix)."""
+        self.cst[self.k.C_VALID] = 0.0
+
+    def advance(self, state: AlphaState, t_end, h, *, h_min, tolerance=None, max_attempts=None):
+        """GeneralizedAlpha.advance(model.problem, state, t_end, h, h_min=, tolerance=, error_scale=the model's
+        lever arms if tolerance else None, max_attempts=) with the problem's held inputs."""
+        k = self.k
+        problem = self.model.problem
+        nb = problem._nb
+        inp = problem.inputs
+        kt = nb.thermal_parts(problem) if nb.thermal else nb.KT_parts
+        if kt is not self._kt:                  # new temperatures: the time buffers' thermal matrix is stale
+            self._kt = kt
+            self.time_buffers[6][k.T_VALID] = 0.0
+        torque = np.ascontiguousarray(inp.hub_torque, dtype=float)
+        self._torque_flag[0] = 1.0 if problem._hub_torque_on else 0.0
+        inputs = (kt, np.ascontiguousarray(inp.tip_force, dtype=float), torque, self._torque_flag)
+        nc = self.ip[k.I_NC]
+        X = np.empty((k.X_ROWS, nc))
+        X[k.X_Q], X[k.X_V], X[k.X_A], X[k.X_ACC] = state.q, state.v, state.a, state.acc
+        has_last, has_prev = state.dq_last is not None, state.dq_prev is not None
+        X[k.X_DQ_LAST] = state.dq_last if has_last else 0.0
+        X[k.X_DQ_PREV] = state.dq_prev if has_prev else 0.0
+        lam = np.array(state.lam, dtype=float)
+        jerk = self._no_jerk if state.jerk is None else np.ascontiguousarray(state.jerk, dtype=float)
+        sv = np.array([state.t, state.h_last, state.h_prev, state.h_next, has_last, has_prev,
+                       state.jerk is not None], dtype=float)
+        st = self.stats
+        t_start = time.perf_counter()
+        k.advance(self.ip, self.fp, self.model_arrays, inputs, self.time_buffers, self.cache, self.cst, X, lam,
+                  jerk, sv, float(t_end), float(h), float(h_min), float(tolerance or 0.0),
+                  -1 if max_attempts is None else int(max_attempts), st)
+        stats = AdvanceStats(steps=int(st[k.ST_STEPS]), rejected=int(st[k.ST_REJECTED]),
+                             newton_iterations=int(st[k.ST_ITERATIONS]), factorizations=int(st[k.ST_FACTORIZATIONS]),
+                             max_constraint_norm=float(st[k.ST_MAX_PHI]), min_step=float(st[k.ST_MIN_STEP]),
+                             max_step=float(st[k.ST_MAX_STEP]), max_error=float(st[k.ST_MAX_ERROR]),
+                             error_rejected=int(st[k.ST_ERROR_REJECTED]),
+                             time_total=time.perf_counter() - t_start)
+        status = int(st[k.ST_STATUS])
+        if status != k.OK:
+            self._raise(status, st, t_end, h_min, max_attempts)
+        jerk_left = sv[k.S_HAS_JERK] != 0.0
+        new = AlphaState(float(sv[k.S_T]), X[k.X_Q], X[k.X_V], X[k.X_A], X[k.X_ACC], lam,
+                         X[k.X_DQ_LAST] if sv[k.S_HAS_LAST] else None, float(sv[k.S_H_LAST]), float(sv[k.S_H_NEXT]),
+                         X[k.X_DQ_PREV] if sv[k.S_HAS_PREV] else None, float(sv[k.S_H_PREV]),
+                         state.jerk if jerk_left else None)
+        return new, stats
+
+    def reason(self, st) -> str:
+        """The failed Newton iteration's reason, worded as generalized_alpha's _NewtonMonitor words it."""
+        k = self.k
+        code = int(st[k.ST_REASON])
+        if code == k.R_EXHAUSTED:
+            return (f"no convergence in {int(st[k.ST_R_K])} iterations (increment {st[k.ST_R_INC]:.2e}, residual "
+                    f"{st[k.ST_R_RES]:.2e} x tolerance, |Phi| {st[k.ST_R_PHI]:.2e}, contraction "
+                    f"{st[k.ST_R_THETA]:.2f})")
+        if code == k.R_NONFINITE:
+            return "non-finite residual"
+        if code == k.R_DIVERGES:
+            return f"Newton diverges (contraction {st[k.ST_R_THETA]:.2f})"
+        if code == k.R_SINGULAR:
+            return "singular matrix"
+        if code == k.R_ILLCONDITIONED:
+            return "ill-conditioned iteration matrix"
+        return "unknown"
+
+    def _raise(self, status, st, t_end, h_min, max_attempts):
+        k = self.k
+        t, h_try = float(st[k.ST_FAIL_T]), float(st[k.ST_FAIL_H])
+        if status == k.BUDGET:
+            raise WorkBudgetExceeded(f"generalized-alpha stopped at t={t:.9g} s after {max_attempts} step attempts "
+                                     f"(the work budget of one call), {t_end - t:.3g} s short of t_end={t_end:.9g} "
+                                     f"s; last step h={h_try:.3g} s", t=t, h=h_try, reason="work budget")
+        if status == k.ERROR_FAILED:
+            raise NewtonFailure(f"generalized-alpha gave up at t={t:.9g} s: the local error {st[k.ST_ERR]:.3g} x "
+                                f"tolerance needs a step below h_min={h_min:.3g} s", t=t, h=h_try,
+                                reason="local error")
+        reason = self.reason(st)
+        raise NewtonFailure(f"generalized-alpha gave up at t={t:.9g} s: step h={h_try:.3g} s failed and "
+                            f"h_min={h_min:.3g} s is reached; last reason: {reason}", t=t, h=h_try, reason=reason)
+
+
+__all__ = ["CompiledAdvance", "unsupported"]

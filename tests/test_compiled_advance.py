@@ -1,0 +1,158 @@
+"""The compiled advance (fmus/structural/step_nb.py via compiled_advance.py) against the integrator's Python loop.
+
+Reference: ``GeneralizedAlpha.advance`` (generalized_alpha.py) on the same problem, the path BoomStructure takes
+without a stepper.  Both run the same kernels for forces, iteration matrix and LU (beam_kernels_nb, saddle_lu_nb),
+and the compiled advance ports the loop around them (step controller, predictor, modified-Newton decisions), so
+every decision is expected to be the same: the step and iteration counts must be equal, and the states agree to
+round-off (1e-9 of the peak deflection, the issue-13 trajectory tolerance; measured ~1e-11 and below).  The numpy
+path (BOOMSIM_NUMBA=0) against the compiled one: tests/test_compiled_kernels.py's 10 s section-4 trajectory,
+which runs this advance.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from fmus.structural import assembly, compiled_advance, jit_cache                  # noqa: E402
+from fmus.structural.assembly import BoomStructure, StructuralConfig, StructuralInputs   # noqa: E402
+from fmus.structural.generalized_alpha import StepController                     # noqa: E402
+
+TRAJECTORY_TOL = 1e-9           # relative to the peak tip deflection of the reference run
+SPIN_3RPM = 3.0 * 2.0 * np.pi / 60.0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled():
+    if os.environ.get(jit_cache.DISABLE_VARIABLE, "1").strip() == "0":
+        pytest.skip(f"{jit_cache.DISABLE_VARIABLE}=0: the suite runs on the numpy kernels")
+    loaded = assembly.load_kernels()
+    if loaded.module is None:
+        pytest.fail(f"the compiled kernel did not load: {loaded.message}")
+
+
+def _inputs(n, t, torque=(0.0, 0.0, 0.0)):
+    ramp = min(t, 1.0)
+    return StructuralInputs(T0=np.full(n + 1, 290.0 + 10.0 * ramp), T1=np.linspace(0.0, 5.0, n + 1) * ramp,
+                            T2=np.zeros(n + 1), tip_force=np.array([0.0, 0.0, 0.02 * ramp]),
+                            hub_torque=np.array(torque, dtype=float))
+
+
+def _history(model, t_end, H=0.04, torque=(0.0, 0.0, 0.0)):
+    """(tip deflections and hub coordinates per communication step, [steps, rejected, Newton iterations])."""
+    n = model.config.elements
+    state = model.initial_state()
+    rows, counts = [], np.zeros(3, dtype=int)
+    for k in range(1, int(round(t_end / H)) + 1):
+        state = model.advance(state, k * H, _inputs(n, k * H, torque))
+        out = model.outputs(state)
+        rows.append(np.concatenate([[out["tip_deflection_y"], out["tip_deflection_z"]], state.alpha.q[:12],
+                                    state.alpha.lam]))
+        counts += (state.steps, state.rejected_steps, state.newton_iterations)
+    return np.array(rows), counts
+
+
+def _pair(**kw):
+    cfg = StructuralConfig(thermal_loads=True, **kw)
+    model = BoomStructure(cfg)
+    assert model.stepper is not None, compiled_advance.unsupported(model)
+    reference = BoomStructure(cfg)
+    reference.stepper = None            # GeneralizedAlpha.advance on the same compiled problem side
+    return model, reference
+
+
+CASES = [
+    dict(hub="free", spin_rate=SPIN_3RPM),                                # section 4: deploying, free, spinning
+    dict(hub="clamped"),                                                  # deploying on a clamped hub
+    dict(hub="spin-driven", spin_rate=SPIN_3RPM),                         # rheonomic joint, turned LU reuse
+    dict(hub="free", deployment=False, initial_length=2.0),               # fixed length (no moving-mesh terms)
+    dict(hub="free", spin_rate=SPIN_3RPM, step_tolerance=0.0, time_step=0.005),   # fixed steps
+    dict(hub="free", elements=4, bending_strain="centreline", section="rectangle"),
+]
+
+
+@pytest.mark.parametrize("kw", CASES, ids=["section4", "clamped", "spin-driven", "fixed-length", "fixed-steps",
+                                           "rectangle-centreline"])
+def test_compiled_advance_takes_the_python_loops_decisions(kw):
+    """1 s (the stub's 410 rad/s ringing, many rejected steps) of each hub mode, fixed and moving length, fixed and
+    adaptive steps: equal step, rejection and iteration counts and the same states to round-off."""
+    model, reference = _pair(**kw)
+    got, counts = _history(model, 1.0)
+    want, counts_ref = _history(reference, 1.0)
+    assert counts.tolist() == counts_ref.tolist()
+    assert counts[0] > 25                          # sub-steps really were taken (more than one per H)
+    peak = np.max(np.abs(want[:, :2]))
+    assert peak > 1e-4
+    assert np.max(np.abs(got[:, :2] - want[:, :2])) <= TRAJECTORY_TOL * peak
+    # hub coordinates (O(1) m and unit vectors) to 1e-9 m; the multipliers to the Newton residual test's
+    # force_tol (1e-6) of their largest value: the residual test leaves lam free at that level (measured: 0 on the
+    # clamped hub, where every operation is the same; up to 2.6e-7 where the turned-LU reuse's 3 x 3 rotation is
+    # summed in another order than numpy's matmul)
+    assert np.max(np.abs(got[:, 2:14] - want[:, 2:14])) <= 1e-9
+    lam_scale = np.max(np.abs(want[:, 14:]))
+    assert np.max(np.abs(got[:, 14:] - want[:, 14:])) <= model.config.force_tolerance * lam_scale
+
+
+def test_hub_torque_reaches_the_compiled_residual():
+    """A torque about the hub axis on the free craft (rigid_hub.torque_generalized_force in the residual): the
+    same history as the Python loop, and a different one from no torque (the term is really there)."""
+    model, reference = _pair(hub="free", spin_rate=SPIN_3RPM, elements=4)
+    torque = (0.0, 0.0, 2.0)
+    got, counts = _history(model, 0.4, torque=torque)
+    want, counts_ref = _history(reference, 0.4, torque=torque)
+    assert counts.tolist() == counts_ref.tolist()
+    hub_scale = np.max(np.abs(want[:, 2:14]))
+    assert np.max(np.abs(got[:, 2:14] - want[:, 2:14])) <= 1e-10 * hub_scale
+    free, _ = _history(BoomStructure(model.config), 0.4)
+    assert np.max(np.abs(free[:, 2:14] - got[:, 2:14])) > 1e3 * 1e-10 * hub_scale
+
+
+def _fail(model, **advance_kw):
+    state = model.initial_state()
+    n = model.config.elements
+    with pytest.raises(assembly.StructuralSolverError) as info:
+        model.advance(state, 0.04, _inputs(n, 0.04), **advance_kw)
+    return info.value
+
+
+def test_failures_raise_what_the_python_loop_raises():
+    """The work budget and a Newton failure at h_min: the same exception types and messages as the Python loop
+    (the FMU turns them into fmi2Discard and a log line, tests/test_misuse.py)."""
+    model, reference = _pair(hub="free", spin_rate=SPIN_3RPM, elements=4)
+    got, want = _fail(model, max_attempts=3), _fail(reference, max_attempts=3)
+    assert isinstance(got, assembly.StructuralWorkBudgetError) and isinstance(want, assembly.StructuralWorkBudgetError)
+    assert str(got) == str(want) and "after 3 step attempts" in str(got)
+    # an increment tolerance below round-off: no step converges, halving down to h_min
+    model, reference = _pair(hub="free", spin_rate=SPIN_3RPM, elements=4, newton_tolerance=1e-20)
+    got, want = _fail(model), _fail(reference)
+    assert not isinstance(got, assembly.StructuralWorkBudgetError)
+    assert str(got) == str(want) and "h_min" in str(got) and "last reason: " in str(got)
+
+
+def test_reset_restarts_from_a_fresh_matrix():
+    """reset_solver_cache (an FMU state restore) drops the compiled stepper's LU: continuing from a saved state
+    after a reset is the same as a fresh model continuing from it."""
+    model, _ = _pair(hub="free", spin_rate=SPIN_3RPM, elements=4)
+    n = model.config.elements
+    state = model.advance(model.initial_state(), 0.2, _inputs(n, 0.2))
+    model.reset_solver_cache()
+    a = model.advance(state, 0.3, _inputs(n, 0.3))
+    fresh = BoomStructure(model.config)
+    b = fresh.advance(state, 0.3, _inputs(n, 0.3))
+    assert a.newton_iterations == b.newton_iterations
+    assert np.array_equal(a.alpha.q, b.alpha.q)
+
+
+def test_a_changed_method_constant_is_refused(monkeypatch):
+    """step_nb holds the controller's constants as literals; CompiledAdvance refuses to run if the Python class
+    has other values (a change made in one place only)."""
+    monkeypatch.setattr(StepController, "SAFETY", 0.7)
+    with pytest.raises(RuntimeError, match="SAFETY"):
+        BoomStructure(StructuralConfig(elements=2))
