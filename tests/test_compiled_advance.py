@@ -156,3 +156,24 @@ def test_a_changed_method_constant_is_refused(monkeypatch):
     monkeypatch.setattr(StepController, "SAFETY", 0.7)
     with pytest.raises(RuntimeError, match="SAFETY"):
         BoomStructure(StructuralConfig(elements=2))
+
+
+@pytest.mark.parametrize("kw", CASES[:4], ids=["section4", "clamped", "spin-driven", "fixed-length"])
+def test_compiled_outputs_match_numpy(kw):
+    """BoomStructure.outputs from step_nb.outputs against the numpy reference (BoomStructure(compiled=False)) at a
+    moving, vibrating state: every scalar to 1e-12 of its size (the energies: of the larger of T and U; the tip
+    deflections, differences of positions: of the boom length)."""
+    model, _ = _pair(**kw)
+    n = model.config.elements
+    state = model.advance(model.initial_state(), 0.3, _inputs(n, 0.3))
+    got = model.outputs(state)
+    want = BoomStructure(model.config, compiled=False).outputs(state)
+    assert set(got) == set(want)
+    energy = max(abs(want["kinetic_energy"]), abs(want["strain_energy"]))
+    for key, value in want.items():
+        size = energy if key.endswith("energy") else max(np.max(np.abs(value)), 1e-300)
+        if key == "constraint_residual":
+            size = 1.0          # round-off level on both paths (~1e-16 m): compared absolutely
+        if key.startswith("tip_"):
+            size = max(size, want["boom_length"])   # a difference of positions: round-off of the lengths
+        assert np.max(np.abs(np.asarray(got[key]) - np.asarray(value))) <= 1e-12 * size, key

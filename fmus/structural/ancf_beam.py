@@ -705,7 +705,8 @@ class AncfBeamElements:
         (a < b) or A_r[a, a], Au_r[u] = A_r[a, b]; K0 = sum_r sgn_r c_r Au_r): 28 x 36 multiplications per element
         instead of 2 x rows x 64; ``S_sec`` (8, 8) and ``l_power`` (8,) of the section factor, ``Mxi`` (8, 8), and
         the element polynomials in s ``phipsi``, ``phiddot``, ``psipsi`` (n, 8, 8) of the inertia and velocity
-        matrices (Eqs. 17-19).
+        matrices (Eqs. 17-19); for the thermal parts (``thermal_matrix_parts``) ``PTP`` (parts, MT, 3, 8, 8), the
+        axial points and weights ``xi_T``, ``w_T`` and ``E_alpha`` = E alpha_T, ``T_ref``.
         """
         Ak = np.ascontiguousarray(np.stack(self._A), dtype=float)          # (k, rows, 64)
         A8 = Ak.reshape(len(Ak), -1, 8, 8)
@@ -724,7 +725,10 @@ class AncfBeamElements:
         as_f = lambda x: np.array(x, dtype=float, order="C")             # noqa: E731  (a writable copy)
         return {"Ak": Ak, "c": as_f(self._c), "sgn": as_f(self._sgn), "Kg": as_f(Kg), "K0": as_f(K0),
                 "S_sec": as_f(self._S_sec), "l_power": as_f(self._l_power), "Mxi": as_f(self._Mxi),
-                "phipsi": as_f(self._phipsi), "phiddot": as_f(self._phi_ddot), "psipsi": as_f(self._psipsi)}
+                "phipsi": as_f(self._phipsi), "phiddot": as_f(self._phi_ddot), "psipsi": as_f(self._psipsi),
+                "PTP": as_f(np.stack(self._PTP)), "xi_T": as_f(self._xi_T), "w_T": as_f(self._w_T),
+                "E_alpha": float(self.material.youngs_modulus * self.material.expansion_coefficient),
+                "T_ref": float(self.material.reference_temperature)}
 
     def strain_energy(self, q_e, l):
         """Mechanical strain energy U of all elements (Eq. 20 without the thermal strain) [J].

@@ -26,6 +26,7 @@ BOOMSIM_NUMBA=0).  fmus/structural/README.md has the measured speeds.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -240,6 +241,7 @@ class _CompiledPath:
         self.S_sec, self.l_power, self.Mxi = d["S_sec"], d["l_power"], d["Mxi"]
         self.phipsi, self.phiddot, self.psipsi = d["phipsi"], d["phiddot"], d["psipsi"]
         self.c = d["c"]
+        self.thermal_data = (d["T_ref"], d["E_alpha"], d["xi_T"], d["w_T"], d["PTP"])
         self.F = np.zeros((8, 8))
         self.Kg, self.K0 = np.zeros(self.Kg_parts.shape[1:]), np.zeros(self.K0_parts.shape[1:])
         self.A = np.zeros(self.Ak.shape[1:])
@@ -272,8 +274,11 @@ class _CompiledPath:
         key = problem._temperature_key
         if key != self._key:
             inp = problem.inputs
-            parts = self.model.elements.thermal_matrix_parts(inp.T0, inp.T1, inp.T2)
-            self.KT_parts = np.ascontiguousarray(np.stack(parts), dtype=float)
+            T_ref, E_alpha, xi_T, w_T, PTP = self.thermal_data
+            parts = np.empty((PTP.shape[0], self.n, 8, 8))
+            T0, T1, T2 = (np.ascontiguousarray(T, dtype=float) for T in (inp.T0, inp.T1, inp.T2))
+            self.k.thermal_parts(T0, T1, T2, T_ref, E_alpha, xi_T, w_T, PTP, parts)
+            self.KT_parts = parts
             self._state = None
             self._t = None
             self._key = key
@@ -829,14 +834,14 @@ class BoomStructure:
 
     def check_inputs(self, inputs: StructuralInputs):
         """Raise ValueError naming the first bad input value."""
-        # fast path (every advance call): one finiteness test over all values; the loops below name the culprit
+        # fast path (every advance call): the shapes, T0 > 0, and one finiteness test of a sum (finite values of
+        # any size sum to a finite or infinite value, nan or inf make it non-finite); the loops below name the
+        # culprit of a failed test (and pass an overflowing sum of finite values)
         try:
-            temps = np.concatenate([np.asarray(getattr(inputs, k), dtype=float).reshape(-1) for k in ("T0", "T1", "T2")])
-            loads = np.concatenate([np.asarray(inputs.tip_force, dtype=float).reshape(-1),
-                                    np.asarray(inputs.hub_torque, dtype=float).reshape(-1)])
-            if (temps.size == 3 * self.n_nodes and np.isfinite(temps).all() and np.isfinite(loads).all()
-                    and np.shape(inputs.T0) == np.shape(inputs.T1) == np.shape(inputs.T2) == (self.n_nodes,)
-                    and temps[:self.n_nodes].min() > 0.0):
+            T0, T1, T2, tip, torque = (np.asarray(x, dtype=float) for x in (inputs.T0, inputs.T1, inputs.T2,
+                                                                          inputs.tip_force, inputs.hub_torque))
+            if (T0.shape == T1.shape == T2.shape == (self.n_nodes,) and T0.min() > 0.0
+                    and math.isfinite(T0.sum() + T1.sum() + T2.sum() + tip.sum() + torque.sum())):
                 return
         except (TypeError, ValueError):
             pass
@@ -1110,17 +1115,32 @@ class BoomStructure:
 
     def outputs(self, state: StructuralState) -> dict:
         """Named outputs of the state (see the module docstring of the FMU for the list)."""
+        a = state.alpha
+        nodes = a.q[self.beam_slice].reshape(self.config.elements + 1, 4, 3)
+        scalars = self.stepper.outputs(a) if self.stepper is not None else self._scalar_outputs(state)
+        return {
+            "rz": nodes[:, 3].copy(),
+            "tip_position": nodes[-1, 0].copy(),
+            **scalars,
+            "newton_iterations": int(state.newton_iterations),
+            "rejected_steps": int(state.rejected_steps),
+            "newton_failures": int(state.newton_failures),
+            "structural_steps": int(state.steps),
+            "step_size": float(a.h_last),
+        }
+
+    def _scalar_outputs(self, state: StructuralState) -> dict:
+        """The scalar outputs that depend on the state (compiled: CompiledAdvance.outputs, step_nb.outputs)."""
         c = self.config
         a = state.alpha
         n = c.elements
-        qb, vb = a.q[self.beam_slice], a.v[self.beam_slice]
+        qb = a.q[self.beam_slice]
         nodes = qb.reshape(n + 1, 4, 3)
         qh, qh_d = self.hub_coordinates(state)
         A = rigid_hub._hub_frame_kernel(qh, c.hub_height)        # qh is the solver's: no validation
         d = A.T @ (nodes[-1, 0] - nodes[0, 0])
         L, L_d, _ = self.length(a.t)
         angle_unsigned, angle_planar = rigid_hub._attitude_kernel(A[:, 2])
-        angle = angle_planar if c.spin_rate == 0.0 else angle_unsigned
         Phi = self.constraint_values(a.q, a.t)
         if self.problem.compiled:
             T_boom, U = self.problem._nb.energies(a.q, a.v, a.t, self.problem)
@@ -1128,11 +1148,9 @@ class BoomStructure:
         else:
             T, U = self.kinetic_energy(state), float(self.elements.strain_energy(self.mesh.gather(qb), L / n))
         return {
-            "rz": nodes[:, 3].copy(),
             "tip_deflection_y": float(d[1]),
             "tip_deflection_z": float(d[2]),
-            "tip_position": nodes[-1, 0].copy(),
-            "hub_attitude_angle": float(angle),
+            "hub_attitude_angle": float(angle_planar if c.spin_rate == 0.0 else angle_unsigned),
             # rate of turn about the hub axis: u_dot = omega x u, so u_dot . v = omega . (u x v) = omega . z_bar
             "hub_spin_rate": float(qh_d[6:9] @ qh[9:12]),
             "boom_length": float(L),
@@ -1140,11 +1158,6 @@ class BoomStructure:
             "kinetic_energy": T,
             "strain_energy": U,
             "constraint_residual": float(np.max(np.abs(Phi))),
-            "newton_iterations": int(state.newton_iterations),
-            "rejected_steps": int(state.rejected_steps),
-            "newton_failures": int(state.newton_failures),
-            "structural_steps": int(state.steps),
-            "step_size": float(a.h_last),
         }
 
     def constraint_values(self, q, t):

@@ -414,6 +414,32 @@ def saddle_values(q, off, l, Kg, K0, A, sgn, thermal, inertia, M8, T8, cM, cC, c
     return data, diag
 
 
+@njit(cache=True)
+def thermal_parts(T0, T1, T2, T_ref, E_alpha, xi_T, w_T, PTP, out):
+    """out (K, n, 8, 8) <- the parts of KT8 (ancf_beam.AncfBeamElements.thermal_matrix_parts): with the nodal
+    temperatures interpolated linearly to the axial points xi_T, tau_j[p, c] = E alpha w_p T_c(xi_p) of element j
+    (T_0 - T_ref, T_1, T_2), part k = sum_(p, c) tau_j[p, c] PTP[k, p, c]."""
+    K = PTP.shape[0]
+    MT = xi_T.size
+    n = T0.size - 1
+    tau = np.empty((MT, 3))
+    for j in range(n):
+        for p in range(MT):
+            x = xi_T[p]
+            w = E_alpha * w_T[p]
+            tau[p, 0] = ((1.0 - x) * (T0[j] - T_ref) + x * (T0[j + 1] - T_ref)) * w
+            tau[p, 1] = ((1.0 - x) * T1[j] + x * T1[j + 1]) * w
+            tau[p, 2] = ((1.0 - x) * T2[j] + x * T2[j + 1]) * w
+        for k in range(K):
+            for a in range(8):
+                for b in range(8):
+                    s = 0.0
+                    for p in range(MT):
+                        for c in range(3):
+                            s += tau[p, c] * PTP[k, p, c, a, b]
+                    out[k, j, a, b] = s
+
+
 def warm_up():
     """Call every kernel once on a one-element boom (float64 / int64 arrays, booleans, as the callers pass them),
     so that compiling happens here and numba's cache holds the signatures the Newton iteration uses."""
@@ -441,3 +467,6 @@ def warm_up():
     slot = np.zeros(n * 576 + 1 + 1 + 2, dtype=np.int64)
     saddle_values(q, off, 0.5, Kg, K0, A, sgn, True, True, M8, T8, 1.0, 1.0, 1.0, q[:12], off, lam, idx, idx,
                   vals, form_b, np.zeros((1, mc)), 24, idx, np.ones(1), slot, 1, idx)
+    T = np.full(n + 1, 300.0)
+    thermal_parts(T, T, T, 290.0, 1.0, np.array([0.5]), np.array([1.0]), np.zeros((3, 1, 3, 8, 8)),
+                  np.zeros((3, n, 8, 8)))

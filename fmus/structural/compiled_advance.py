@@ -91,7 +91,7 @@ class CompiledAdvance:
             _f(nb.phiddot), _f(nb.Ak), _f(nb.hub_mass), _f(model.qh0), _i(nb.H_rows), _i(nb.H_cols), _f(nb.H_vals),
             _f(nb.form_b), _f(nb.form_c), _f(nb.sgn), _f(nb.hessian_nonzero), _i(nb.G_nonzero),
             _f(nb.fixed_mass_values), _i(nb.slot), _i(nb.diag_slots), lay.packed(k.lu),
-            _i(problem.rotating_triples), _f(fixed), _f(slope))
+            _i(problem.rotating_triples), _f(fixed), _f(slope), _f(nb.c), _f(nb.psipsi))
         self.time_buffers = (np.zeros_like(nb.Kg), np.zeros_like(nb.K0), np.zeros((8, 8)), np.zeros_like(nb.T8),
                              np.zeros((8, 8)), np.zeros_like(nb.A), np.zeros(k.T_SIZE))
         N = nc + m
@@ -100,8 +100,10 @@ class CompiledAdvance:
         self.cst = np.zeros(k.C_SIZE)
         self._no_jerk = np.zeros(nc)
         self._torque_flag = np.zeros(1)
+        self._zero3, self._zero_flag = np.zeros(3), np.zeros(1)
         self._kt = None             # the thermal parts array the time buffers were built with
         self.stats = np.zeros(k.ST_SIZE)
+        self._out = np.zeros(k.O_SIZE)
 
     def reset(self):
         """Forget the modified-Newton LU (a restored FMU state starts with a fresh matrix)."""
@@ -111,16 +113,7 @@ class CompiledAdvance:
         """GeneralizedAlpha.advance(model.problem, state, t_end, h, h_min=, tolerance=, error_scale=the model's
         lever arms if tolerance else None, max_attempts=) with the problem's held inputs."""
         k = self.k
-        problem = self.model.problem
-        nb = problem._nb
-        inp = problem.inputs
-        kt = nb.thermal_parts(problem) if nb.thermal else nb.KT_parts
-        if kt is not self._kt:                  # new temperatures: the time buffers' thermal matrix is stale
-            self._kt = kt
-            self.time_buffers[6][k.T_VALID] = 0.0
-        torque = np.ascontiguousarray(inp.hub_torque, dtype=float)
-        self._torque_flag[0] = 1.0 if problem._hub_torque_on else 0.0
-        inputs = (kt, np.ascontiguousarray(inp.tip_force, dtype=float), torque, self._torque_flag)
+        inputs = self._inputs()
         nc = self.ip[k.I_NC]
         X = np.empty((k.X_ROWS, nc))
         X[k.X_Q], X[k.X_V], X[k.X_A], X[k.X_ACC] = state.q, state.v, state.a, state.acc
@@ -151,6 +144,35 @@ class CompiledAdvance:
                          X[k.X_DQ_PREV] if sv[k.S_HAS_PREV] else None, float(sv[k.S_H_PREV]),
                          state.jerk if jerk_left else None)
         return new, stats
+
+    def _inputs(self):
+        """The held inputs as step_nb takes them (the thermal parts recomputed when the temperatures changed)."""
+        k = self.k
+        problem = self.model.problem
+        nb = problem._nb
+        inp = problem.inputs
+        kt = nb.thermal_parts(problem) if nb.thermal else nb.KT_parts
+        if kt is not self._kt:                  # new temperatures: the time buffers' thermal matrix is stale
+            self._kt = kt
+            self.time_buffers[6][k.T_VALID] = 0.0
+        if inp is None:                         # outputs of the initial state, before any inputs are held
+            return kt, self._zero3, self._zero3, self._zero_flag
+        self._torque_flag[0] = 1.0 if problem._hub_torque_on else 0.0
+        return (kt, np.ascontiguousarray(inp.tip_force, dtype=float),
+                np.ascontiguousarray(inp.hub_torque, dtype=float), self._torque_flag)
+
+    def outputs(self, state: AlphaState) -> dict:
+        """The scalar outputs of BoomStructure.outputs at the state (one step_nb.outputs call)."""
+        k = self.k
+        out = self._out
+        k.outputs(self.ip, self.fp, self.model_arrays, self._inputs(), self.time_buffers, state.q, state.v,
+                  float(state.t), out)
+        spin = self.model.config.spin_rate != 0.0
+        return {"tip_deflection_y": float(out[k.O_TIP_Y]), "tip_deflection_z": float(out[k.O_TIP_Z]),
+                "hub_attitude_angle": float(out[k.O_ANGLE_UNSIGNED] if spin else out[k.O_ANGLE_PLANAR]),
+                "hub_spin_rate": float(out[k.O_SPIN_RATE]), "boom_length": float(out[k.O_LENGTH]),
+                "boom_length_rate": float(out[k.O_LENGTH_RATE]), "kinetic_energy": float(out[k.O_KINETIC]),
+                "strain_energy": float(out[k.O_STRAIN]), "constraint_residual": float(out[k.O_PHI])}
 
     def reason(self, st) -> str:
         """The failed Newton iteration's reason, worded as generalized_alpha's _NewtonMonitor words it."""

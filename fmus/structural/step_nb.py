@@ -598,6 +598,78 @@ def advance(ip, fp, model, inputs, tb, cache, cst, X, lam_x, jerk, sv, t_end, h,
         sv[i] = svc[i]
 
 
+# ---- outputs of a state (BoomStructure.outputs' scalars)
+(O_TIP_Y, O_TIP_Z, O_ANGLE_UNSIGNED, O_ANGLE_PLANAR, O_SPIN_RATE, O_LENGTH, O_LENGTH_RATE, O_KINETIC, O_STRAIN,
+ O_PHI) = range(10)
+O_SIZE = 10
+
+
+@njit(cache=True)
+def outputs(ip, fp, model, inputs, tb, q, v, t, out):
+    """BoomStructure.outputs' scalars at (q, v, t) into out (O_*): the tip deflection in the hub frame (Eq. 44),
+    the hub attitude angles, its spin rate, L and L_dot, the kinetic energy of boom, tip mass and free hub, the
+    strain energy (_CompiledPath.energies, _kinetic_energy_rest) and max |Phi|."""
+    n = ip[I_N]
+    off = ip[I_OFF]
+    l, inertia = _at(ip, fp, model, inputs, tb, t)
+    M8, T8, F = tb[2], tb[3], tb[4]
+    key = tb[6]
+    A = _rows(model, tb, l)
+    qh = _hub(ip, fp, model, q, t)
+    frame = np.empty((3, 3))
+    _frame(ip, fp, model, q, t, frame)
+    tip = off + 12 * n
+    for c in range(3):
+        s = 0.0
+        for i in range(3):
+            s += frame[i, c] * (q[tip + i] - q[off + i])
+        if c == 1:
+            out[O_TIP_Y] = s
+        elif c == 2:
+            out[O_TIP_Z] = s
+    x, y, z = frame[0, 2], frame[1, 2], frame[2, 2]
+    out[O_ANGLE_UNSIGNED] = math.atan2(math.hypot(x, y), z)
+    out[O_ANGLE_PLANAR] = math.atan2(-x, z)
+    qh_d = np.zeros(12)
+    if ip[I_HUB] == HUB_FREE:
+        for i in range(12):
+            qh_d[i] = v[i]
+    elif ip[I_HUB] == HUB_SPIN:
+        w = fp[F_SPIN_RATE]
+        c, s = np.cos(w * t), np.sin(w * t)
+        qh_d[6], qh_d[7] = w * -s, w * c
+        qh_d[9], qh_d[10] = w * -c, w * -s
+    out[O_SPIN_RATE] = qh_d[6] * qh[9] + qh_d[7] * qh[10] + qh_d[8] * qh[11]
+    L, L_d, _ = _length(fp, t)
+    out[O_LENGTH] = L
+    out[O_LENGTH_RATE] = L_d
+    l_d = key[T_LD]
+    T_boom, U = bk.boom_energies(q, v, off, n, l, A, model[25], model[15], M8, F, model[26], T8[1], l_d / l,
+                                 ip[I_MOVING] != 0 and l_d != 0.0)
+    vt = 0.0
+    for i in range(3):
+        vt += v[tip + i] * v[tip + i]
+    T = T_boom + 0.5 * fp[F_TIP_MASS] * vt
+    if ip[I_HUB] == HUB_FREE:
+        hub_mass = model[8]
+        e = 0.0
+        for i in range(12):
+            s = 0.0
+            for j in range(12):
+                s += hub_mass[i, j] * qh_d[j]
+            e += qh_d[i] * s
+        T += 0.5 * e
+    out[O_KINETIC] = T
+    out[O_STRAIN] = U
+    Phi, _ = bk.constraint_residual(q, qh, off, np.zeros(ip[I_M]), model[10], model[11], model[12], model[13],
+                                    model[14], ip[I_WIDTH], ip[I_NC])
+    big = 0.0
+    for k in range(Phi.size):
+        if abs(Phi[k]) > big or Phi[k] != Phi[k]:
+            big = abs(Phi[k])
+    out[O_PHI] = big
+
+
 def warm_up():
     """Compile ``advance`` for the argument types compiled_advance passes (a one-element clamped boom's shapes);
     max_attempts = 0 returns before the first step, so no value needs to be consistent."""
@@ -607,7 +679,7 @@ def warm_up():
     ip = np.zeros(I_SIZE, dtype=i64)
     ip[I_N], ip[I_NC], ip[I_M] = n, nc, m
     fp = np.zeros(F_SIZE)
-    fp[F_BETA] = 0.3
+    fp[F_BETA], fp[F_L0], fp[F_FINAL], fp[F_HEIGHT] = 0.3, 1.0, 1.0, 1.0
     ii = np.arange(N, dtype=i64)
     none = np.zeros(0, dtype=i64)
     lay = lu.pack_layout(nc, m, 0, 0, ii, ii, ii, ii, ii, ii, np.arange(N + 1, dtype=i64), ii, none, none, none)
@@ -616,11 +688,14 @@ def warm_up():
              np.zeros((3, rows, 64)), np.eye(12), np.zeros(12), np.zeros(1, dtype=i64), np.zeros(1, dtype=i64),
              np.zeros(1), np.zeros((m, 24)), np.zeros(m), np.ones(rows), np.zeros((1, m)), np.zeros(1, dtype=i64),
              np.ones(1), np.zeros(1, dtype=i64), np.arange(nc, dtype=i64), lay, np.zeros((0, 3), dtype=i64),
-             np.ones(nc), np.zeros(nc))
+             np.ones(nc), np.zeros(nc), np.zeros(rows), e8.copy())
     inputs = (np.zeros((3, n, 8, 8)), np.zeros(3), np.zeros(3), np.zeros(1))
     tb = (np.zeros((28, 36)), np.zeros(36), np.zeros((8, 8)), np.zeros((3, n, 8, 8)), np.zeros((8, 8)),
           np.zeros((rows, 64)), np.zeros(T_SIZE))
     cache = (np.zeros((N, 1)), np.zeros(N, dtype=i64), np.zeros(N), np.zeros(2 + 2 * N), np.zeros(nc), np.eye(3))
+    q = np.zeros(nc)
+    q[3:6] = 1.0
+    outputs(ip, fp, model, inputs, tb, q, q, 0.0, np.zeros(O_SIZE))
     stats = np.zeros(ST_SIZE)
     advance(ip, fp, model, inputs, tb, cache, np.zeros(C_SIZE), np.zeros((X_ROWS, nc)), np.zeros(m), np.zeros(nc),
             np.zeros(S_SIZE), 1e-3, 1e-3, 1e-6, 1e-6, 0, stats)
