@@ -370,8 +370,10 @@ class _BoomProblem:
             self._temperature_key = None
             self._hub_torque_on = False
             return
-        self._temperature_key = tuple(np.asarray(T, dtype=float).tobytes() for T in (inputs.T0, inputs.T1, inputs.T2))
-        self._hub_torque_on = bool(np.any(inputs.hub_torque))
+        asf = np.asarray
+        self._temperature_key = (asf(inputs.T0, dtype=float).tobytes(), asf(inputs.T1, dtype=float).tobytes(),
+                                 asf(inputs.T2, dtype=float).tobytes())
+        self._hub_torque_on = bool(asf(inputs.hub_torque).any())
 
     # ---- time-dependent data (length and the inertia matrices), cached per time
     def _at(self, t):

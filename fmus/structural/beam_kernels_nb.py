@@ -106,15 +106,22 @@ def _elastic_matrices(E, Kg, K0, l):
     """K8 (n, 8, 8) = l sum_r sgn_r sigma_r A_r of every element (ancf_beam.elastic_forces' K8), in the reduced
     form l (1/2 g Kg - K0) over the 28 Gram products g and the 36 entries of the symmetric K8."""
     n = E.shape[0]
-    g = np.empty((n, 28))
+    K8 = np.empty((n, 8, 8))
+    _elastic_matrices_into(E, Kg, K0, l, np.empty((n, 28)), np.empty((n, 36)), K8)
+    return K8
+
+
+@njit(cache=True)
+def _elastic_matrices_into(E, Kg, K0, l, g, Ku, K8):
+    """``_elastic_matrices`` with its work arrays g (n, 28), Ku (n, 36) and the result K8 (n, 8, 8) given."""
+    n = E.shape[0]
     for j in range(n):
         p = 0
         for a in range(1, 8):
             for b in range(a, 8):
                 g[j, p] = E[j, a, 0] * E[j, b, 0] + E[j, a, 1] * E[j, b, 1] + E[j, a, 2] * E[j, b, 2]
                 p += 1
-    Ku = np.dot(g, Kg)                     # (n, 36)
-    K8 = np.empty((n, 8, 8))
+    np.dot(g, Kg, Ku)                     # (n, 36)
     for j in range(n):
         u = 0
         for a in range(8):
@@ -123,7 +130,6 @@ def _elastic_matrices(E, Kg, K0, l):
                 K8[j, a, b] = x
                 K8[j, b, a] = x
                 u += 1
-    return K8
 
 
 @njit(cache=True)
@@ -143,45 +149,68 @@ def beam_forces(q, v, off, l, Kg, K0, thermal, inertia, T8, tip0, tip_force, n_c
 
     off: index of node 1's first coordinate; Kg, K0 and T8 = [KT, C8, Kin] (3, n, 8, 8) from update_time.
     """
+    f = np.empty(n_coords)
+    beam_forces_into(q, v, off, l, Kg, K0, thermal, inertia, T8, tip0, tip_force, f)
+    return f
+
+
+@njit(cache=True)
+def beam_forces_into(q, v, off, l, Kg, K0, thermal, inertia, T8, tip0, tip_force, f, work=None):
+    """``beam_forces`` into f (overwritten); each element's force is added to f as it is formed.  ``work``:
+    optional (E (n, 8, 3), g (n, 28), Ku (n, 36), K8 (n, 8, 8)) reused across calls (numba allocations cost
+    ~0.3 us each)."""
     n = T8.shape[1]
-    E = np.empty((n, 8, 3))
+    if work is None:
+        E, g, Ku, K8 = np.empty((n, 8, 3)), np.empty((n, 28)), np.empty((n, 36)), np.empty((n, 8, 8))
+    else:
+        E, g, Ku, K8 = work
     _local_nodes(q, off, n, E)
-    K8 = _elastic_matrices(E, Kg, K0, l)
-    Q = np.empty((n, 8, 3))
-    r1 = np.empty(3)
+    _elastic_matrices_into(E, Kg, K0, l, g, Ku, K8)
+    for i in range(f.size):
+        f[i] = 0.0
     for j in range(n):
+        base = off + 12 * j
+        Kj = K8[j]
+        Ej = E[j]
         if thermal:
             for a in range(8):
                 for b in range(8):
-                    K8[j, a, b] = K8[j, a, b] - T8[0, j, a, b]
+                    Kj[a, b] = Kj[a, b] - T8[0, j, a, b]
         if inertia:
             # Kin acts on the absolute coordinates: Kin q_e = Kin E + (Kin[:, 0] + Kin[:, 4]) r_1, since E
             # differs from q_e only in its positions (E_0 = 0 = r_1 - r_1, E_4 = r_2 - r_1)
-            base = off + 12 * j
-            for i in range(3):
-                r1[i] = q[base + i]
+            r10, r11, r12 = q[base], q[base + 1], q[base + 2]
             for a in range(8):
                 for b in range(8):
-                    K8[j, a, b] = K8[j, a, b] + T8[2, j, a, b]
+                    Kj[a, b] = Kj[a, b] + T8[2, j, a, b]
             for a in range(8):
                 k0 = T8[2, j, a, 0] + T8[2, j, a, 4]
-                for i in range(3):
-                    s = k0 * r1[i]
-                    for b in range(8):
-                        s += K8[j, a, b] * E[j, b, i] + T8[1, j, a, b] * v[base + 3 * b + i]
-                    Q[j, a, i] = s
+                s0, s1, s2 = k0 * r10, k0 * r11, k0 * r12
+                for b in range(8):
+                    kab = Kj[a, b]
+                    cab = T8[1, j, a, b]
+                    vb = base + 3 * b
+                    s0 += kab * Ej[b, 0] + cab * v[vb]
+                    s1 += kab * Ej[b, 1] + cab * v[vb + 1]
+                    s2 += kab * Ej[b, 2] + cab * v[vb + 2]
+                fa = base + 3 * a
+                f[fa] += s0
+                f[fa + 1] += s1
+                f[fa + 2] += s2
         else:
             for a in range(8):
-                for i in range(3):
-                    s = 0.0
-                    for b in range(8):
-                        s += K8[j, a, b] * E[j, b, i]
-                    Q[j, a, i] = s
-    f = np.zeros(n_coords)
-    _scatter(Q, off, n, f)
+                s0 = s1 = s2 = 0.0
+                for b in range(8):
+                    kab = Kj[a, b]
+                    s0 += kab * Ej[b, 0]
+                    s1 += kab * Ej[b, 1]
+                    s2 += kab * Ej[b, 2]
+                fa = base + 3 * a
+                f[fa] += s0
+                f[fa + 1] += s1
+                f[fa + 2] += s2
     for i in range(3):
         f[tip0 + i] -= tip_force[i]
-    return f
 
 
 @njit(cache=True)
@@ -239,11 +268,18 @@ def element_forces(q, off, n, l, Kg, K0, A, sgn, jacobian):
 def _constraint_gradient(q, qh, nb0, H_rows, H_cols, H_vals, form_b):
     """(x = [q_hub, q_1] (24,), Gx = H x + b (m, 24)): the constraint form of assembly, H as COO triplets."""
     x = np.empty(24)
+    Gx = np.empty((form_b.shape[0], 24))
+    _constraint_gradient_into(q, qh, nb0, H_rows, H_cols, H_vals, form_b, x, Gx)
+    return x, Gx
+
+
+@njit(cache=True)
+def _constraint_gradient_into(q, qh, nb0, H_rows, H_cols, H_vals, form_b, x, Gx):
+    """``_constraint_gradient`` into x (24,) and Gx (m, 24)."""
     for i in range(12):
         x[i] = qh[i]
         x[12 + i] = q[nb0 + i]
     mc = form_b.shape[0]
-    Gx = np.empty((mc, 24))
     for k in range(mc):
         for p in range(24):
             Gx[k, p] = 0.0
@@ -253,42 +289,68 @@ def _constraint_gradient(q, qh, nb0, H_rows, H_cols, H_vals, form_b):
     for k in range(mc):
         for p in range(24):
             Gx[k, p] += form_b[k, p]
-    return x, Gx
 
 
 @njit(cache=True)
 def constraint_residual(q, qh, nb0, lam, H_rows, H_cols, H_vals, form_b, form_c, width, n_coords):
     """(Phi (m,), Phi_q^T lam (n_coords,)) of assembly._BoomProblem.constraint_residual:
     Phi = 1/2 (Gx + b) . x + c, and lam . G on the leading ``width`` coordinates."""
-    x, Gx = _constraint_gradient(q, qh, nb0, H_rows, H_cols, H_vals, form_b)
+    Phi = np.empty(form_b.shape[0])
+    f = np.empty(n_coords)
+    constraint_residual_into(q, qh, nb0, lam, H_rows, H_cols, H_vals, form_b, form_c, width, Phi, f)
+    return Phi, f
+
+
+@njit(cache=True)
+def constraint_residual_into(q, qh, nb0, lam, H_rows, H_cols, H_vals, form_b, form_c, width, Phi, f, work=None):
+    """``constraint_residual`` into Phi and f (overwritten); work: optional (x (24,), Gx (m, 24))."""
+    if work is None:
+        x, Gx = np.empty(24), np.empty((form_b.shape[0], 24))
+    else:
+        x, Gx = work
+    _constraint_gradient_into(q, qh, nb0, H_rows, H_cols, H_vals, form_b, x, Gx)
     mc = Gx.shape[0]
-    Phi = np.empty(mc)
     for k in range(mc):
         s = 0.0
         for i in range(24):
             s += (Gx[k, i] + form_b[k, i]) * x[i]
         Phi[k] = 0.5 * s + form_c[k]
-    f = np.zeros(n_coords)
+    for i in range(f.size):
+        f[i] = 0.0
     lead = 24 - width
     for k in range(mc):
         lk = lam[k]
         for p in range(width):
             f[p] += lk * Gx[k, lead + p]
-    return Phi, f
 
 
 @njit(cache=True)
 def mass_product(acc, off, n, M8, hub_free, hub_mass, tip0, tip_mass, n_coords):
     """M a (n_coords,): element products with M8 (Eq. 17), the hub block (Eq. 29) and the tip mass."""
-    out = np.zeros(n_coords)
+    out = np.empty(n_coords)
+    mass_product_into(acc, off, n, M8, hub_free, hub_mass, tip0, tip_mass, out)
+    return out
+
+
+@njit(cache=True)
+def mass_product_into(acc, off, n, M8, hub_free, hub_mass, tip0, tip_mass, out):
+    """``mass_product`` into out (overwritten)."""
+    for i in range(out.size):
+        out[i] = 0.0
     for j in range(n):
         base = off + 12 * j
         for a in range(8):
-            for i in range(3):
-                s = 0.0
-                for b in range(8):
-                    s += M8[a, b] * acc[base + 3 * b + i]
-                out[base + 3 * a + i] += s
+            s0 = s1 = s2 = 0.0
+            for b in range(8):
+                m = M8[a, b]
+                ab = base + 3 * b
+                s0 += m * acc[ab]
+                s1 += m * acc[ab + 1]
+                s2 += m * acc[ab + 2]
+            oa = base + 3 * a
+            out[oa] += s0
+            out[oa + 1] += s1
+            out[oa + 2] += s2
     if hub_free:
         for p in range(12):
             s = 0.0
@@ -297,7 +359,6 @@ def mass_product(acc, off, n, M8, hub_free, hub_mass, tip0, tip_mass, n_coords):
             out[p] += s
     for i in range(3):
         out[tip0 + i] += tip_mass * acc[tip0 + i]
-    return out
 
 
 @njit(cache=True)

@@ -114,35 +114,34 @@ class CompiledAdvance:
         lever arms if tolerance else None, max_attempts=) with the problem's held inputs."""
         k = self.k
         inputs = self._inputs()
-        nc = self.ip[k.I_NC]
-        X = np.empty((k.X_ROWS, nc))
-        X[k.X_Q], X[k.X_V], X[k.X_A], X[k.X_ACC] = state.q, state.v, state.a, state.acc
         has_last, has_prev = state.dq_last is not None, state.dq_prev is not None
-        X[k.X_DQ_LAST] = state.dq_last if has_last else 0.0
-        X[k.X_DQ_PREV] = state.dq_prev if has_prev else 0.0
+        zero = self._no_jerk
+        # one new array per call: the returned state's rows are views of it (an earlier state is never written)
+        X = np.array((state.q, state.v, state.a, state.acc, state.dq_last if has_last else zero,
+                      state.dq_prev if has_prev else zero), dtype=float)
         lam = np.array(state.lam, dtype=float)
-        jerk = self._no_jerk if state.jerk is None else np.ascontiguousarray(state.jerk, dtype=float)
-        sv = np.array([state.t, state.h_last, state.h_prev, state.h_next, has_last, has_prev,
-                       state.jerk is not None], dtype=float)
+        jerk = zero if state.jerk is None else np.ascontiguousarray(state.jerk, dtype=float)
+        sv = np.array((state.t, state.h_last, state.h_prev, state.h_next, has_last, has_prev,
+                       state.jerk is not None), dtype=float)
         st = self.stats
         t_start = time.perf_counter()
         k.advance(self.ip, self.fp, self.model_arrays, inputs, self.time_buffers, self.cache, self.cst, X, lam,
                   jerk, sv, float(t_end), float(h), float(h_min), float(tolerance or 0.0),
                   -1 if max_attempts is None else int(max_attempts), st)
-        stats = AdvanceStats(steps=int(st[k.ST_STEPS]), rejected=int(st[k.ST_REJECTED]),
-                             newton_iterations=int(st[k.ST_ITERATIONS]), factorizations=int(st[k.ST_FACTORIZATIONS]),
-                             max_constraint_norm=float(st[k.ST_MAX_PHI]), min_step=float(st[k.ST_MIN_STEP]),
-                             max_step=float(st[k.ST_MAX_STEP]), max_error=float(st[k.ST_MAX_ERROR]),
-                             error_rejected=int(st[k.ST_ERROR_REJECTED]),
-                             time_total=time.perf_counter() - t_start)
-        status = int(st[k.ST_STATUS])
-        if status != k.OK:
-            self._raise(status, st, t_end, h_min, max_attempts)
-        jerk_left = sv[k.S_HAS_JERK] != 0.0
-        new = AlphaState(float(sv[k.S_T]), X[k.X_Q], X[k.X_V], X[k.X_A], X[k.X_ACC], lam,
-                         X[k.X_DQ_LAST] if sv[k.S_HAS_LAST] else None, float(sv[k.S_H_LAST]), float(sv[k.S_H_NEXT]),
-                         X[k.X_DQ_PREV] if sv[k.S_HAS_PREV] else None, float(sv[k.S_H_PREV]),
-                         state.jerk if jerk_left else None)
+        time_total = time.perf_counter() - t_start
+        c = st.tolist()
+        stats = AdvanceStats(steps=int(c[k.ST_STEPS]), rejected=int(c[k.ST_REJECTED]),
+                             newton_iterations=int(c[k.ST_ITERATIONS]), factorizations=int(c[k.ST_FACTORIZATIONS]),
+                             max_constraint_norm=c[k.ST_MAX_PHI], min_step=c[k.ST_MIN_STEP], max_step=c[k.ST_MAX_STEP],
+                             max_error=c[k.ST_MAX_ERROR], error_rejected=int(c[k.ST_ERROR_REJECTED]),
+                             time_total=time_total)
+        if c[k.ST_STATUS] != k.OK:
+            self._raise(int(c[k.ST_STATUS]), st, t_end, h_min, max_attempts)
+        s = sv.tolist()
+        new = AlphaState(s[k.S_T], X[k.X_Q], X[k.X_V], X[k.X_A], X[k.X_ACC], lam,
+                         X[k.X_DQ_LAST] if s[k.S_HAS_LAST] else None, s[k.S_H_LAST], s[k.S_H_NEXT],
+                         X[k.X_DQ_PREV] if s[k.S_HAS_PREV] else None, s[k.S_H_PREV],
+                         state.jerk if s[k.S_HAS_JERK] else None)
         return new, stats
 
     def _inputs(self):

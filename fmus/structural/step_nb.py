@@ -180,21 +180,29 @@ def _hub_torque(q, tau, L, f):
 
 
 @njit(cache=True)
-def _residual_parts(ip, fp, model, inputs, tb, q, v, a, lam, t, l, inertia):
-    """(f, Phi, Phi_q^T lam, M a) at t: _BoomProblem.forces / constraint_residual / mass_product (compiled)."""
+def _residual_parts(ip, fp, model, inputs, tb, q, v, a, lam, t, l, inertia, f, Phi, cf, Ma, work):
+    """(f, Phi, Phi_q^T lam, M a) at t into the given arrays: _BoomProblem.forces / constraint_residual /
+    mass_product (compiled); work = (beam_forces' work arrays, constraint_residual's)."""
     Kg, K0, M8, T8 = tb[0], tb[1], tb[2], tb[3]
     hub_mass, H_rows, H_cols, H_vals, form_b, form_c = model[8], model[10], model[11], model[12], model[13], \
         model[14]
     tip_force, hub_torque, torque_on = inputs[1], inputs[2], inputs[3][0] != 0.0
-    nc = ip[I_NC]
     off = ip[I_OFF]
-    f = bk.beam_forces(q, v, off, l, Kg, K0, ip[I_THERMAL] != 0, inertia, T8, ip[I_TIP0], tip_force, nc)
+    bk.beam_forces_into(q, v, off, l, Kg, K0, ip[I_THERMAL] != 0, inertia, T8, ip[I_TIP0], tip_force, f, work[0])
     if ip[I_HUB] == HUB_FREE and torque_on:
         _hub_torque(q, hub_torque, fp[F_HEIGHT], f)
     qh = _hub(ip, fp, model, q, t)
-    Phi, cf = bk.constraint_residual(q, qh, off, lam, H_rows, H_cols, H_vals, form_b, form_c, ip[I_WIDTH], nc)
-    Ma = bk.mass_product(a, off, ip[I_N], M8, ip[I_HUB] == HUB_FREE, hub_mass, ip[I_TIP0], fp[F_TIP_MASS], nc)
-    return f, Phi, cf, Ma
+    bk.constraint_residual_into(q, qh, off, lam, H_rows, H_cols, H_vals, form_b, form_c, ip[I_WIDTH], Phi, cf,
+                                work[1])
+    bk.mass_product_into(a, off, ip[I_N], M8, ip[I_HUB] == HUB_FREE, hub_mass, ip[I_TIP0], fp[F_TIP_MASS], Ma)
+
+
+@njit(cache=True)
+def _residual_work(ip, m):
+    """The work arrays of _residual_parts (allocated once per step attempt, not per iteration)."""
+    n = ip[I_N]
+    return ((np.empty((n, 8, 3)), np.empty((n, 28)), np.empty((n, 36)), np.empty((n, 8, 8))),
+            (np.empty(24), np.empty((m, 24))))
 
 
 @njit(cache=True)
@@ -340,6 +348,8 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
     floor_unit = cache[4]
     R = np.empty(nc + lam.size)
     dx = np.empty(nc + lam.size)
+    f, cf, Ma, Phi = np.empty(nc), np.empty(nc), np.empty(nc), np.empty(lam.size)
+    work = _residual_work(ip, lam.size)
     # _NewtonMonitor
     qscale = 1.0 + qmax
     tol = fp[F_TOL]
@@ -362,7 +372,7 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
     weighted_scale = scale if weighted else none
     k = 0
     for k in range(maxit + 1):
-        f, Phi, cf, Ma = _residual_parts(ip, fp, model, inputs, tb, q, v, a, lam, t1, l, inertia)
+        _residual_parts(ip, fp, model, inputs, tb, q, v, a, lam, t1, l, inertia, f, Phi, cf, Ma, work)
         phi_norm, F, res, r_norm = lu.residual(Ma, f, cf, Phi, floor_unit if have else none, R, s,
                                                fp[F_FORCE_TOL], qscale)
         if have:
