@@ -2,9 +2,12 @@
 
 numba's on-disk cache (``@njit(cache=True)``) is keyed by the source file's path and time stamp. An FMU is
 unpacked to a new folder at every instantiation, so a kernel imported from the FMU's resources would be
-compiled again each time (seconds). ``load(name)`` therefore copies ``fmus/structural/<name>.py`` to
+compiled again each time (seconds). ``load(name)`` therefore copies ``fmus/structural/<name>.py`` (or
+``<folder>/<name>.py``) to
 ``$BOOMSIM_CACHE/jit/<name>-<sha256[:16]>/`` (default ``~/.cache/boomsim``; ``$BOOMSIM_JIT_CACHE`` overrides) and imports it from there under the
 module name ``boomsim_jit_<name>_<hash>``: one compile per machine and source version, then a warm import.
+The thermal kernel package uses the same file through the symlink ``fmus/thermal/jit_cache.py`` (shipped as a
+copy in the thermal FMUs): a module name of its own in each FMU, ``folder=`` its own package folder.
 
 This is infrastructure beside the kernels, not a kernel: it does the file I/O so that they need none. A compiled
 module must be self-contained (it imports only numpy, numba and the standard library) and define
@@ -75,8 +78,10 @@ def _has_index(target: Path) -> bool:
     return cache.is_dir() and any(cache.glob(f"{target.stem}.*.nbi"))
 
 
-def load(name: str, announce=None, expected_seconds: float | None = None, label: str | None = None) -> Loaded:
-    """Import the compiled kernel module ``fmus/structural/<name>.py`` (once per process) and warm it up.
+def load(name: str, announce=None, expected_seconds: float | None = None, label: str | None = None,
+         folder: str | os.PathLike | None = None) -> Loaded:
+    """Import the compiled kernel module ``<folder>/<name>.py`` (default folder: fmus/structural; once per process)
+    and warm it up.
 
     ``announce(line)``, if given, is called before a first-ever compile with "compiling the <label>, once per
     machine: ~N s" (label default "<name> kernel", N = ``expected_seconds``), so that a user sees why the first
@@ -87,18 +92,18 @@ def load(name: str, announce=None, expected_seconds: float | None = None, label:
     if os.environ.get(DISABLE_VARIABLE, "1").strip() == "0":
         result = Loaded(None, message=f"{DISABLE_VARIABLE}=0: the numpy kernels are used")
     else:
-        result = _import(name, announce, expected_seconds, label or f"{name} kernel")
+        result = _import(name, announce, expected_seconds, label or f"{name} kernel", Path(folder or HERE))
     _LOADED[name] = result
     return result
 
 
-def _import(name, announce, expected_seconds, label) -> Loaded:
+def _import(name, announce, expected_seconds, label, folder) -> Loaded:
     try:
         import numba  # noqa: F401
     except Exception as exc:   # ImportError, or a numba/llvmlite that fails to load
         return Loaded(None, message=f"numba is not importable ({exc}); the numpy kernels are used, at "
                                     f"their (several times lower) speed")
-    source = HERE / f"{name}.py"
+    source = folder / f"{name}.py"
     code = source.read_bytes()
     digest = hashlib.sha256(code).hexdigest()[:16]
     target = _stable_copy(source, digest)

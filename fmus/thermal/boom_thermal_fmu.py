@@ -42,4 +42,9 @@ class BoomThermalFmu(support.ThermalFmuBase):
     BUDGET_ERRORS = (tube_heat.ThermalWorkBudgetError,)
 
     def _make_model(self, par):
-        return tube_heat.TubeHeat(tube_heat.ThermalConfig(**self.config_kwargs(par)))
+        config = tube_heat.ThermalConfig(**self.config_kwargs(par))   # bad values raise before anything is logged
+        kernel = tube_heat.load_kernel(announce=self.log)   # compiled once per machine, logged while it compiles
+        if kernel.module is None and not getattr(self, "_kernel_warned", False):
+            self._kernel_warned = True
+            self.log(f"{self.MODEL_NAME}: {kernel.message}", support.Fmi2Status.warning)
+        return tube_heat.TubeHeat(config)

@@ -76,9 +76,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.linalg import lapack
+
+try:  # the structural jit_cache under this package's own module name (fmus/thermal/jit_cache.py is a symlink)
+    from fmus.thermal import jit_cache
+except Exception as _err:  # noqa: BLE001  (a checkout without symlinks: the numpy kernel, saying why)
+    jit_cache, _JIT_CACHE_ERROR = None, f"{type(_err).__name__}: {_err}"
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W/(m2 K4)
 
@@ -94,6 +100,9 @@ MIN_TIME_STEP = 1e-9  # s; a sub-step that still fails below this length raises 
 TINY_STEP = 1e-12  # s; remainders shorter than this are advanced with the rates (theta h would underflow)
 LANDING_RTOL = 1e-9  # a remainder this much (relative) above max_time_step is still one sub-step: round-off of t
 K_CACHE_SIZE = 8  # assembled K_x + K_c kept per model (a fixed length reuses them every communication step)
+KERNEL_MODULE = "tube_heat_nb"   # the compiled advance (fmus/thermal/tube_heat_nb.py), loaded through jit_cache
+KERNEL_LABEL = "thermal kernel"
+KERNEL_COMPILE_SECONDS = 9.0     # first-ever compile of tube_heat_nb: 8.7 s measured (loaded 2-core machine)
 
 # Scene keys (orchestrator/scene.py) named in error messages; fields without a scene key yet use this name.
 SCENE_KEYS = {
@@ -436,15 +445,43 @@ def _tri_solve(lo, d, up, b):
     return x
 
 
+@dataclass(frozen=True)
+class _NoKernel:
+    """What ``load_kernel`` reports when jit_cache itself could not be imported (the fields of jit_cache.Loaded)."""
+
+    module: None = None
+    compiled_now: bool = False
+    seconds: float = 0.0
+    message: str = ""
+
+
+def load_kernel(announce=None):
+    """The compiled thermal kernel (``tube_heat_nb``) through jit_cache: once per process, compiled once per machine.
+
+    ``announce(line)`` is told before a first-ever compile ("compiling the thermal kernel, once per machine: ~N s").
+    Returns jit_cache's ``Loaded``: ``.module`` is None where numba cannot be used (missing, BOOMSIM_NUMBA=0, or the
+    kernel failed to load) and ``.message`` says why; TubeHeat then runs the numpy code at its own speed.
+    """
+    if jit_cache is None:
+        return _NoKernel(message=f"the kernel loader fmus.thermal.jit_cache is not importable ({_JIT_CACHE_ERROR}); "
+                                 f"the numpy kernels are used")
+    return jit_cache.load(KERNEL_MODULE, announce=announce, expected_seconds=KERNEL_COMPILE_SECONDS,
+                          label=KERNEL_LABEL, folder=Path(__file__).resolve().parent)
+
+
 class TubeHeat:
     """Full thermal model: Eqs. (37), (41), (42) integrated by Wilson-theta with adaptive sub-steps.
 
     Parameters
     ----------
     config : ThermalConfig
+    compiled : bool or None
+        None (default): ``advance`` runs as one numba-compiled call (``tube_heat_nb``) when ``load_kernel`` finds
+        it, else the numpy code here; False: always numpy; True: compiled, or RuntimeError saying why not.
+        Both take the same decisions and agree to round-off (tests/test_thermal_compiled.py).
     """
 
-    def __init__(self, config: ThermalConfig):
+    def __init__(self, config: ThermalConfig, *, compiled: bool | None = None):
         if not isinstance(config, ThermalConfig):
             raise TypeError(f"config must be a ThermalConfig, got {type(config).__name__}")
         self.config = cfg = config
@@ -483,6 +520,45 @@ class TubeHeat:
         self._C_root = (cl, cd, cu)
         self._zeros = np.zeros(n + 1)  # shared, never written
         self._K_cache: dict[tuple[float, float], tuple] = {}
+        self._rz_shape = (n + 1, 3)
+        # the compiled advance: resolved at the first advance (subclasses with their own advance never load it)
+        self._compiled_request = compiled
+        self._kernel_status = None
+        self._kernel_advance = None
+        if compiled is False:
+            self._kernel_status = _NoKernel(message="the numpy kernels were asked for (compiled=False)")
+        elif compiled:
+            if self.kernel_status.module is None:
+                raise RuntimeError(f"compiled thermal kernel requested, but {self._kernel_status.message}")
+
+    @property
+    def kernel_status(self):
+        """jit_cache's report on the compiled kernel (``.module`` None: the numpy code runs); loads it if needed."""
+        if self._kernel_status is None:
+            self._kernel_status = load_kernel()
+            if self._kernel_status.module is not None:
+                self._kernel_advance = self._kernel_status.module.advance
+                self._ops = self._compiled_operators(self._kernel_status.module)
+        return self._kernel_status
+
+    @property
+    def compiled(self) -> bool:
+        """True if ``advance`` runs the compiled kernel."""
+        return self.kernel_status.module is not None
+
+    def _compiled_operators(self, nb):
+        """The constant operators packed as the compiled kernel's ``ops`` rows (tube_heat_nb.OP_*)."""
+        n = self.n
+        ops = np.zeros((nb.N_OPS, n + 1))
+        rows = ((nb.OP_CL, nb.OP_CD, nb.OP_CU, self._C), (nb.OP_PL, nb.OP_PD, nb.OP_PU, self._Kphi),
+                (nb.OP_XL, nb.OP_XD, nb.OP_XU, self._Kx_unit), (nb.OP_VL, nb.OP_VD, nb.OP_VU, self._Kc_unit),
+                (nb.OP_RL, nb.OP_RD, nb.OP_RU, self._C_root))
+        for lo, d, up, (a_lo, a_d, a_up) in rows:
+            ops[lo, :n], ops[d], ops[up, :n] = a_lo, a_d, a_up
+        ops[nb.OP_RAD], ops[nb.OP_RAD4], ops[nb.OP_RAD6] = self._rad, self._rad4, self._rad6
+        ops[nb.OP_LOAD] = self._load
+        ops[nb.OP_SUN, :3] = self._S0
+        return ops
 
     # ---------------------------------------------------------------- assembled operators
     def _K_lin(self, l, l_dot):
@@ -737,6 +813,8 @@ class TubeHeat:
                 max_attempts: int | None = None) -> ThermalState:
         """Integrate from state.t to t_end with the inputs held (L linear in t with the given rate).
 
+        Runs the compiled kernel when ``kernel_status`` has one, else ``advance_numpy`` (the reference).
+
         Parameters
         ----------
         state : ThermalState
@@ -763,15 +841,78 @@ class TubeHeat:
         ThermalWorkBudgetError
             ``max_attempts`` sub-step attempts did not reach t_end.
         """
-        cfg = self.config
-        L0, Ld = self._check_inputs(inputs)
-        S_in, clamped = self._raw_load(inputs.rz)
-        t0 = float(state.t)
+        if self._kernel_status is None:
+            self.kernel_status   # noqa: B018  (resolves the kernel once)
+        if self._kernel_advance is None:
+            return self.advance_numpy(state, t_end, inputs, max_attempts=max_attempts)
+        return self._advance_compiled(state, t_end, inputs, max_attempts)
+
+    @staticmethod
+    def _check_span(t0, t_end, L0, Ld):
         if not math.isfinite(t_end) or t_end < t0:
             raise ValueError(f"t_end must be finite and >= state.t = {t0}, got {t_end!r}")
         if L0 + Ld * (t_end - t0) <= 0.0:
             raise ValueError(f"boom_length + boom_length_rate * (t_end - t) must be > 0 m, got "
                              f"{L0 + Ld * (t_end - t0)!r} (boom_length={L0}, boom_length_rate={Ld})")
+
+    def _advance_compiled(self, state, t_end, inputs, max_attempts):
+        """``advance`` as one call of tube_heat_nb.advance; same checks, errors and result as ``advance_numpy``."""
+        L0, Ld = self._check_inputs(inputs)
+        rz = inputs.rz
+        if type(rz) is not np.ndarray or rz.dtype != np.float64 or rz.shape != self._rz_shape \
+                or not rz.flags.c_contiguous:
+            rz = np.ascontiguousarray(rz, dtype=float)
+            if rz.shape != self._rz_shape:
+                self._check_rz(rz)                 # raises, naming the shape
+        t0 = float(state.t)
+        if not (math.isfinite(t_end) and t_end >= t0 and L0 + Ld * (t_end - t0) > 0.0):
+            self._check_rz(rz)                     # a bad rz is reported first, as by advance_numpy
+            self._check_span(t0, t_end, L0, Ld)
+        cfg = self.config
+        buf = np.empty((7, self.n + 1))            # tube_heat_nb.B_*: X, Xd, S in; the new state out
+        buf[0], buf[1], buf[2] = state.T0, state.T1, state.T2
+        buf[3], buf[4], buf[5] = state.T0_dot, state.T1_dot, state.T2_dot
+        buf[6] = state.S
+        load_on = state.load_on
+        par = np.array((t0, t_end, L0, Ld, state.boom_length, state.boom_length_rate,
+                        -1.0 if load_on is None else float(load_on), state.next_step,
+                        -1.0 if max_attempts is None else max_attempts, cfg.theta, cfg.temperature_tolerance,
+                        cfg.sun_on_time, cfg.max_time_step, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        status = self._kernel_advance(self._ops, buf, rz, par)
+        if status != 0:
+            self._compiled_failure(status, par, rz, t_end, max_attempts, L0, Ld, state)
+        flag = par[6]
+        sun_end = t_end >= cfg.sun_on_time
+        return ThermalState(t=float(t_end), T0=buf[0], T0_dot=buf[3], T1=buf[1], T1_dot=buf[4], T2=buf[2],
+                            T2_dot=buf[5], boom_length=L0 + Ld * (t_end - t0), boom_length_rate=Ld, S=buf[6],
+                            shadowed_nodes=int(par[15]) if sun_end else 0, substeps=int(par[13]),
+                            rejected_substeps=int(par[14]), next_step=float(par[7]),
+                            load_on=None if flag < 0 else bool(flag))
+
+    def _compiled_failure(self, status, par, rz, t_end, max_attempts, L0, Ld, state):
+        """Raise what advance_numpy raises for the kernel's status (tube_heat_nb: BUDGET 1, SOLVER_FAILED 2, BAD_RZ 3)."""
+        if status == 3:
+            self._check_rz(rz)
+            raise RuntimeError(f"the compiled thermal kernel refused rz that the numpy check accepts: {rz!r}")
+        t = float(par[16])
+        if status == 1:
+            raise ThermalWorkBudgetError(f"thermal solver stopped after {max_attempts} sub-step attempts "
+                                         f"(the work budget of one call) at t = {t:.9g} s, "
+                                         f"{t_end - t:.3g} s short of t_end")
+        err, newton, t0_max = float(par[17]), par[18] != 0.0, float(par[19])
+        raise ThermalSolverError(
+            f"thermal sub-step fell below {MIN_TIME_STEP} s at t = {t} s "
+            f"({'Newton did not converge' if newton else f'change {err * self.config.temperature_tolerance:.3g} K'}); "
+            f"boom_length={L0}, boom_length_rate={Ld}, max T0 = {t0_max:.6g} K")
+
+    def advance_numpy(self, state: ThermalState, t_end: float, inputs: ThermalInputs, *,
+                      max_attempts: int | None = None) -> ThermalState:
+        """``advance`` in numpy: the reference of the compiled kernel and its fallback (same parameters)."""
+        cfg = self.config
+        L0, Ld = self._check_inputs(inputs)
+        S_in, clamped = self._raw_load(inputs.rz)
+        t0 = float(state.t)
+        self._check_span(t0, t_end, L0, Ld)
         n, th, tol, t_on = self.n, cfg.theta, cfg.temperature_tolerance, cfg.sun_on_time
         zeros = self._zeros
         R_in = self._load * S_in

@@ -1,0 +1,1 @@
+../structural/jit_cache.py
