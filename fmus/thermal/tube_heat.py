@@ -521,6 +521,7 @@ class TubeHeat:
         self._zeros = np.zeros(n + 1)  # shared, never written
         self._K_cache: dict[tuple[float, float], tuple] = {}
         self._rz_shape = (n + 1, 3)
+        self._S0_tuple = tuple(float(v) for v in self._S0)
         # the compiled advance: resolved at the first advance (subclasses with their own advance never load it)
         self._compiled_request = compiled
         self._kernel_status = None
@@ -557,7 +558,6 @@ class TubeHeat:
             ops[lo, :n], ops[d], ops[up, :n] = a_lo, a_d, a_up
         ops[nb.OP_RAD], ops[nb.OP_RAD4], ops[nb.OP_RAD6] = self._rad, self._rad4, self._rad6
         ops[nb.OP_LOAD] = self._load
-        ops[nb.OP_SUN, :3] = self._S0
         return ops
 
     # ---------------------------------------------------------------- assembled operators
@@ -877,7 +877,7 @@ class TubeHeat:
         par = np.array((t0, t_end, L0, Ld, state.boom_length, state.boom_length_rate,
                         -1.0 if load_on is None else float(load_on), state.next_step,
                         -1.0 if max_attempts is None else max_attempts, cfg.theta, cfg.temperature_tolerance,
-                        cfg.sun_on_time, cfg.max_time_step, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+                        cfg.sun_on_time, cfg.max_time_step, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *self._S0_tuple))
         status = self._kernel_advance(self._ops, buf, rz, par)
         if status != 0:
             self._compiled_failure(status, par, rz, t_end, max_attempts, L0, Ld, state)

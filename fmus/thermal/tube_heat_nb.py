@@ -37,17 +37,17 @@ OP_XL, OP_XD, OP_XU = 6, 7, 8            # K_x times l^2
 OP_VL, OP_VD, OP_VU = 9, 10, 11          # K_c times l / l_dot
 OP_RAD, OP_RAD4, OP_RAD6, OP_LOAD = 12, 13, 14, 15
 OP_RL, OP_RD, OP_RU = 16, 17, 18         # C_T with the Dirichlet row of the root
-OP_SUN = 19                              # the sun vector S0 in its first three entries
-N_OPS = 20
+N_OPS = 19
 # buf rows: in X (T0, T1, T2), Xd, the S of the state; out the same, and S at t_end in B_S
 B_X, B_XD, B_S = 0, 3, 6
 N_BUF = 7
 # par: inputs
 P_T0, P_TEND, P_L0, P_LD, P_LOLD, P_LDOLD, P_LOAD_ON, P_NEXT, P_MAX_ATTEMPTS = 0, 1, 2, 3, 4, 5, 6, 7, 8
 P_THETA, P_TOL, P_T_ON, P_HMAX = 9, 10, 11, 12
+P_SUN = 20                               # the sun vector S0: par[20:23]
 # par: outputs (P_LOAD_ON and P_NEXT are written back too)
 Q_SUBSTEPS, Q_REJECTED, Q_CLAMPED, Q_FAIL_T, Q_FAIL_ERR, Q_FAIL_NEWTON, Q_FAIL_T0MAX = 13, 14, 15, 16, 17, 18, 19
-N_PAR = 20
+N_PAR = 23
 # return codes
 OK, BUDGET, SOLVER_FAILED, BAD_RZ = 0, 1, 2, 3
 
@@ -343,10 +343,9 @@ def _substep(ops, X, Xd, h, th, l_theta, l_dot, R, X_new, Xd_new, W):
 
 
 @njit(cache=True)
-def solar_load(ops, rz, S):
+def solar_load(s0, s1, s2, rz, S):
     """S <- the clamped projected flux of Eq. (33) per node, -S0 . rz_k / |rz_k| >= 0; the number of clamped nodes,
     or -1 if an rz is not finite or has zero length (the caller raises tube_heat's error)."""
-    s0, s1, s2 = ops[OP_SUN, 0], ops[OP_SUN, 1], ops[OP_SUN, 2]
     clamped = 0
     for k in range(rz.shape[0]):
         x, y, z = rz[k, 0], rz[k, 1], rz[k, 2]
@@ -376,9 +375,9 @@ def advance(ops, buf, rz, par):
     max_attempts = par[P_MAX_ATTEMPTS]
     load_flag = par[P_LOAD_ON]                     # -1: None (rates not yet consistent), 0: False, 1: True
     W = np.empty((24, N))
-    V = np.empty((9, N))                           # S_in, R_in, R_old, zeros, X_new (3), Xd_new... see below
+    V = np.empty((4, N))                           # S_in, R_in, zeros, R_old
     S_in, R_in, zeros = V[0], V[1], V[2]
-    clamped = solar_load(ops, rz, S_in)
+    clamped = solar_load(par[P_SUN], par[P_SUN + 1], par[P_SUN + 2], rz, S_in)
     if clamped < 0:
         return BAD_RZ
     load = ops[OP_LOAD]
@@ -520,7 +519,6 @@ def warm_up():
     ops[OP_RAD] = 1e-9
     ops[OP_RAD4] = 4e-9
     ops[OP_RAD6] = 6e-9
-    ops[OP_SUN, 2] = -1.0
     buf = np.zeros((N_BUF, N))
     buf[B_X] = 290.0
     rz = np.zeros((N, 3))
@@ -529,4 +527,5 @@ def warm_up():
     par[P_TEND], par[P_L0], par[P_LOLD] = 0.1, 1.0, 1.0
     par[P_LOAD_ON], par[P_NEXT], par[P_MAX_ATTEMPTS] = -1.0, 1.0, 100.0
     par[P_THETA], par[P_TOL], par[P_T_ON], par[P_HMAX] = 1.4, 0.05, 0.05, 1.0
+    par[P_SUN + 2] = -1.0
     advance(ops, buf, rz, par)
