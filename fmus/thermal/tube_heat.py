@@ -102,7 +102,7 @@ LANDING_RTOL = 1e-9  # a remainder this much (relative) above max_time_step is s
 K_CACHE_SIZE = 8  # assembled K_x + K_c kept per model (a fixed length reuses them every communication step)
 KERNEL_MODULE = "tube_heat_nb"   # the compiled advance (fmus/thermal/tube_heat_nb.py), loaded through jit_cache
 KERNEL_LABEL = "thermal kernel"
-KERNEL_COMPILE_SECONDS = 9.0     # first-ever compile of tube_heat_nb: 8.7 s measured (loaded 2-core machine)
+KERNEL_COMPILE_SECONDS = 12.0    # first-ever compile of tube_heat_nb: 8.7-14 s measured (loaded 2-core machine)
 
 # Scene keys (orchestrator/scene.py) named in error messages; fields without a scene key yet use this name.
 SCENE_KEYS = {
