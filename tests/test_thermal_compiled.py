@@ -289,34 +289,44 @@ def test_fallback_runs_numpy_and_the_fmu_warns_once(tmp_path, how):
 
 
 def test_first_load_announces_the_compile_once(tmp_path):
-    """An empty cache compiles, saying so first in one line naming the thermal kernel and the expected time; the
-    same process does not announce again, and the next process loads the cached copy without announcing."""
-    script = textwrap.dedent(f'''
-        import json, sys
-        sys.path.insert(0, {str(REPO)!r})
-        from fmus.thermal import tube_heat
-        lines = []
-        loaded = tube_heat.load_kernel(announce=lines.append)
-        tube_heat.load_kernel(announce=lines.append)
-        print(json.dumps({{"lines": lines, "module": loaded.module is not None, "compiled": loaded.compiled_now,
-                          "message": loaded.message, "file": loaded.module and loaded.module.__file__}}))
-    ''')
-    env = dict(os.environ, BOOMSIM_CACHE=str(tmp_path / "cache"), BOOMSIM_JIT_CACHE=str(tmp_path / "jit"))
-    env.pop("BOOMSIM_NUMBA", None)
+    """An empty cache compiles, and the thermal FMU says so first, in one log line naming the thermal kernel and the
+    expected time; a second instance in the same process logs nothing about it, and the next process loads the
+    cached copy (a content-hashed copy of fmus/thermal/tube_heat_nb.py) without announcing."""
     try:
         import numba  # noqa: F401
     except ImportError:
         pytest.skip("numba is not installed")
+    script = textwrap.dedent(f'''
+        import json, sys
+        sys.path.insert(0, {str(REPO)!r})
+        from fmus.thermal import tube_heat
+        from fmus.thermal.boom_thermal_fmu import BoomThermalFmu
+        logs = []
+        for name in ("a", "b"):
+            fmu = BoomThermalFmu(instance_name=name, elements=3)
+            fmu.setup_experiment(0.0)
+            fmu.enter_initialization_mode()
+            fmu.exit_initialization_mode()
+            fmu.do_step(0.0, 0.04)
+            logs.append([m.msg for m in fmu.log_queue])
+        loaded = tube_heat.load_kernel()
+        print(json.dumps({{"logs": logs, "module": loaded.module is not None, "compiled": loaded.compiled_now,
+                          "message": loaded.message, "file": loaded.module and loaded.module.__file__}}))
+    ''')
+    env = dict(os.environ, BOOMSIM_CACHE=str(tmp_path / "cache"), BOOMSIM_JIT_CACHE=str(tmp_path / "jit"))
+    env.pop("BOOMSIM_NUMBA", None)
     reports = []
     for _ in range(2):
         done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900)
         assert done.returncode == 0, done.stderr
         reports.append(json.loads(done.stdout.strip().splitlines()[-1]))
     first, second = reports
-    assert first["module"] and first["compiled"] and len(first["lines"]) == 1, first
-    assert first["lines"][0].startswith("compiling the thermal kernel, once per machine: ~")
-    assert second["module"] and not second["compiled"] and second["lines"] == []
+    about = [[m for m in log if "thermal kernel" in m] for log in first["logs"]]
+    assert len(about[0]) == 1 and about[1] == [], first["logs"]
+    assert about[0][0].startswith("compiling the thermal kernel, once per machine: ~"), about
+    assert first["module"] and first["compiled"]
+    assert second["module"] and not second["compiled"]
+    assert not any("thermal kernel" in m for log in second["logs"] for m in log), second["logs"]
     assert "loaded the compiled thermal kernel" in second["message"]
-    # the content-hashed copy of fmus/thermal/tube_heat_nb.py (not of a structural file) under the jit cache
     assert Path(first["file"]).parent.parent == tmp_path / "jit" / "jit"
     assert Path(first["file"]).read_bytes() == (REPO / "fmus" / "thermal" / "tube_heat_nb.py").read_bytes()
