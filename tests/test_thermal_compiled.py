@@ -115,10 +115,22 @@ def _vibrating_rz(t, n):
 
 
 def test_constants_and_layout_match_the_reference(kernel):
-    """The kernel's copies of tube_heat's solver constants are the same numbers (it must stay self-contained)."""
+    """The kernel's copies of tube_heat's solver constants are the same numbers (it must stay self-contained), and
+    its packed-argument layout is the one TubeHeat uses."""
     for name in ("NEWTON_ATOL", "NEWTON_MAX_ITER", "NEWTON_MIN_FRACTION", "STEP_SAFETY", "STEP_GROW_MAX",
                  "STEP_SHRINK_MIN", "NEWTON_FAIL_SHRINK", "MIN_TIME_STEP", "TINY_STEP", "LANDING_RTOL"):
         assert getattr(kernel, name) == getattr(th, name), name
+    # the packed-argument layout TubeHeat._advance_compiled writes and reads
+    assert (kernel.N_PAR, kernel.N_BUF, kernel.P_SUN) == (23, 7, 20)
+    assert (kernel.B_X, kernel.B_XD, kernel.B_S) == (0, 3, 6)
+    assert (th._P_LOAD_ON, th._P_NEXT, th._Q_SUBSTEPS, th._Q_REJECTED, th._Q_CLAMPED) == \
+        (kernel.P_LOAD_ON, kernel.P_NEXT, kernel.Q_SUBSTEPS, kernel.Q_REJECTED, kernel.Q_CLAMPED)
+    assert (th._Q_FAIL_T, th._Q_FAIL_ERR, th._Q_FAIL_NEWTON, th._Q_FAIL_T0MAX) == \
+        (kernel.Q_FAIL_T, kernel.Q_FAIL_ERR, kernel.Q_FAIL_NEWTON, kernel.Q_FAIL_T0MAX)
+    assert (th._BUDGET, th._BAD_RZ, kernel.OK) == (kernel.BUDGET, kernel.BAD_RZ, 0)
+    order = (kernel.P_T0, kernel.P_TEND, kernel.P_L0, kernel.P_LD, kernel.P_LOLD, kernel.P_LDOLD, kernel.P_LOAD_ON,
+             kernel.P_NEXT, kernel.P_MAX_ATTEMPTS, kernel.P_THETA, kernel.P_TOL, kernel.P_T_ON, kernel.P_HMAX)
+    assert order == tuple(range(13))
 
 
 def test_headline_trajectory_matches_numpy(kernel):
@@ -330,3 +342,19 @@ def test_first_load_announces_the_compile_once(tmp_path):
     assert "loaded the compiled thermal kernel" in second["message"]
     assert Path(first["file"]).parent.parent == tmp_path / "jit" / "jit"
     assert Path(first["file"]).read_bytes() == (REPO / "fmus" / "thermal" / "tube_heat_nb.py").read_bytes()
+
+
+def test_solver_failure_raises_the_same_error(kernel):
+    """Sub-steps shrinking below MIN_TIME_STEP raise the same ThermalSolverError on both paths: Newton failing (a
+    NaN in the state) and the step control failing (rates of 1e15 K/s, so every sub-step changes T by far more than
+    the tolerance)."""
+    a, b = _pair(ThermalConfig(elements=5, initial_length=2.0))
+    inputs = ThermalInputs(np.tile((0.0, 0.0, 1.0), (6, 1)), 2.0, 0.0)
+    state = b.advance(b.initial_state(), 1.0, inputs)
+    broken_t0 = pickle.loads(pickle.dumps(state))
+    broken_t0.T0[3] = math.nan
+    wild_rates = pickle.loads(pickle.dumps(state))
+    wild_rates.T0_dot[1:] = 1e15
+    for label, s, expected in (("nan", broken_t0, "Newton did not converge"), ("rates", wild_rates, "change ")):
+        ra, _ = _same_outcome(a, b, s, s, 2.0, inputs, label)
+        assert ra[0] is th.ThermalSolverError and expected in ra[1], ra

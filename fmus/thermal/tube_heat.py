@@ -103,6 +103,10 @@ K_CACHE_SIZE = 8  # assembled K_x + K_c kept per model (a fixed length reuses th
 KERNEL_MODULE = "tube_heat_nb"   # the compiled advance (fmus/thermal/tube_heat_nb.py), loaded through jit_cache
 KERNEL_LABEL = "thermal kernel"
 KERNEL_COMPILE_SECONDS = 12.0    # first-ever compile of tube_heat_nb: 8.7-14 s measured (loaded 2-core machine)
+# tube_heat_nb's par entries read here and its return codes (tests/test_thermal_compiled.py checks them)
+_P_LOAD_ON, _P_NEXT, _Q_SUBSTEPS, _Q_REJECTED, _Q_CLAMPED = 6, 7, 13, 14, 15
+_Q_FAIL_T, _Q_FAIL_ERR, _Q_FAIL_NEWTON, _Q_FAIL_T0MAX = 16, 17, 18, 19
+_BUDGET, _BAD_RZ = 1, 3
 
 # Scene keys (orchestrator/scene.py) named in error messages; fields without a scene key yet use this name.
 SCENE_KEYS = {
@@ -523,7 +527,6 @@ class TubeHeat:
         self._rz_shape = (n + 1, 3)
         self._S0_tuple = tuple(float(v) for v in self._S0)
         # the compiled advance: resolved at the first advance (subclasses with their own advance never load it)
-        self._compiled_request = compiled
         self._kernel_status = None
         self._kernel_advance = None
         if compiled is False:
@@ -881,25 +884,25 @@ class TubeHeat:
         status = self._kernel_advance(self._ops, buf, rz, par)
         if status != 0:
             self._compiled_failure(status, par, rz, t_end, max_attempts, L0, Ld, state)
-        flag = par[6]
+        flag = par[_P_LOAD_ON]
         sun_end = t_end >= cfg.sun_on_time
         return ThermalState(t=float(t_end), T0=buf[0], T0_dot=buf[3], T1=buf[1], T1_dot=buf[4], T2=buf[2],
                             T2_dot=buf[5], boom_length=L0 + Ld * (t_end - t0), boom_length_rate=Ld, S=buf[6],
-                            shadowed_nodes=int(par[15]) if sun_end else 0, substeps=int(par[13]),
-                            rejected_substeps=int(par[14]), next_step=float(par[7]),
+                            shadowed_nodes=int(par[_Q_CLAMPED]) if sun_end else 0, substeps=int(par[_Q_SUBSTEPS]),
+                            rejected_substeps=int(par[_Q_REJECTED]), next_step=float(par[_P_NEXT]),
                             load_on=None if flag < 0 else bool(flag))
 
     def _compiled_failure(self, status, par, rz, t_end, max_attempts, L0, Ld, state):
-        """Raise what advance_numpy raises for the kernel's status (tube_heat_nb: BUDGET 1, SOLVER_FAILED 2, BAD_RZ 3)."""
-        if status == 3:
+        """Raise what advance_numpy raises for the kernel's status (tube_heat_nb: BUDGET, SOLVER_FAILED, BAD_RZ)."""
+        if status == _BAD_RZ:
             self._check_rz(rz)
             raise RuntimeError(f"the compiled thermal kernel refused rz that the numpy check accepts: {rz!r}")
-        t = float(par[16])
-        if status == 1:
+        t = float(par[_Q_FAIL_T])
+        if status == _BUDGET:
             raise ThermalWorkBudgetError(f"thermal solver stopped after {max_attempts} sub-step attempts "
                                          f"(the work budget of one call) at t = {t:.9g} s, "
                                          f"{t_end - t:.3g} s short of t_end")
-        err, newton, t0_max = float(par[17]), par[18] != 0.0, float(par[19])
+        err, newton, t0_max = float(par[_Q_FAIL_ERR]), par[_Q_FAIL_NEWTON] != 0.0, float(par[_Q_FAIL_T0MAX])
         raise ThermalSolverError(
             f"thermal sub-step fell below {MIN_TIME_STEP} s at t = {t} s "
             f"({'Newton did not converge' if newton else f'change {err * self.config.temperature_tolerance:.3g} K'}); "

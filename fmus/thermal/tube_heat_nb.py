@@ -52,6 +52,31 @@ N_PAR = 23
 OK, BUDGET, SOLVER_FAILED, BAD_RZ = 0, 1, 2, 3
 
 
+
+# min/max with the semantics of the reference, NaN included: Python's builtins (the first argument unless the
+# second compares smaller / larger) and numpy's reductions (a NaN anywhere makes the result NaN)
+@njit(cache=True)
+def _py_min(a, b):
+    return b if b < a else a
+
+
+@njit(cache=True)
+def _py_max(a, b):
+    return b if b > a else a
+
+
+@njit(cache=True)
+def _np_min(m, v):
+    """One step of a numpy min reduction (start m = inf)."""
+    return v if (v < m or v != v) and m == m else m
+
+
+@njit(cache=True)
+def _np_max(m, v):
+    """One step of a numpy max reduction (start m = -inf)."""
+    return v if (v > m or v != v) and m == m else m
+
+
 @njit(cache=True)
 def _gtsv(dl, d, du, b):
     """Solve the tridiagonal systems (dl, d, du) x = b[j] for every row j of b, in place (dl, d, du, b are
@@ -233,8 +258,8 @@ def _substep(ops, X, Xd, h, th, l_theta, l_dot, R, X_new, Xd_new, W):
     D[0] = 0.0
     for i in range(N):
         T[i] = T0[i] + D[i]
-        tmin = min(tmin, T[i])
-        t0min = min(t0min, T0[i])
+        tmin = _np_min(tmin, T[i])
+        t0min = _np_min(t0min, T0[i])
     if tmin <= NEWTON_MIN_FRACTION * t0min:
         for i in range(N):
             D[i] = 0.0
@@ -260,11 +285,9 @@ def _substep(ops, X, Xd, h, th, l_theta, l_dot, R, X_new, Xd_new, W):
         if _gtsv(sl, sd, su, delta) != 0:
             return False
         dv = delta[0]
-        dmax = 0.0
+        dmax = -math.inf
         for i in range(N):
-            v = abs(dv[i])
-            if v > dmax or v != v:
-                dmax = v
+            dmax = _np_max(dmax, abs(dv[i]))
         if not math.isfinite(dmax):
             return False
         s = 1.0
@@ -272,7 +295,7 @@ def _substep(ops, X, Xd, h, th, l_theta, l_dot, R, X_new, Xd_new, W):
         for i in range(N):
             if dv[i] < (NEWTON_MIN_FRACTION - 1.0) * T[i]:
                 q = (NEWTON_MIN_FRACTION - 1.0) * T[i] / dv[i]
-                s = q if not low else min(s, q)
+                s = q if not low else _np_min(s, q)
                 low = True
         if low:
             for i in range(N):
@@ -285,7 +308,7 @@ def _substep(ops, X, Xd, h, th, l_theta, l_dot, R, X_new, Xd_new, W):
             if not done:
                 q = -math.inf
                 for i in range(N):
-                    q = max(q, rad6[i] * (T[i] * T[i]) * (dv[i] * dv[i]) / Jd[i])
+                    q = _np_max(q, rad6[i] * (T[i] * T[i]) * (dv[i] * dv[i]) / Jd[i])
                 done = q <= 0.1 * NEWTON_ATOL
             if done:
                 for i in range(N):
@@ -392,7 +415,7 @@ def advance(ops, buf, rz, par):
             Xd[r, i] = buf[B_XD + r, i]
     X_new = np.empty((3, N))
     Xd_new = np.empty((3, N))
-    h_next = min(par[P_NEXT], hmax_cfg)
+    h_next = _py_min(par[P_NEXT], hmax_cfg)
     t = t0
     substeps = 0
     rejected = 0
@@ -414,14 +437,12 @@ def advance(ops, buf, rz, par):
         R = R_in if sun else zeros
         if load_flag < 0 or sun != (load_flag > 0):
             _consistent_rates(ops, X, Xd, (L0 + Ld * (t - t0)) / n, l_dot, R, W)
-            rate = 0.0
+            rate = -math.inf
             for r in range(3):
                 for i in range(N):
-                    v = abs(Xd[r, i])
-                    if v > rate or v != v:
-                        rate = v
+                    rate = _np_max(rate, abs(Xd[r, i]))
             if rate > 0.0:
-                h_next = min(h_next, STEP_SAFETY * tol / rate)
+                h_next = _py_min(h_next, STEP_SAFETY * tol / rate)
             load_flag = 1.0 if sun else 0.0
         t_stop = t_on if t < t_on < t_end else t_end
         remaining = t_stop - t
@@ -433,7 +454,7 @@ def advance(ops, buf, rz, par):
             continue
         landing = False
         while True:
-            hmax = min(h_next, hmax_cfg)
+            hmax = _py_min(h_next, hmax_cfg)
             if remaining <= hmax * (1.0 + LANDING_RTOL):
                 h = remaining
                 landing = True
@@ -454,24 +475,20 @@ def advance(ops, buf, rz, par):
                 err = math.inf
                 h_next = NEWTON_FAIL_SHRINK * h
             else:
-                e1 = 0.0
-                e2 = 0.0
+                e1 = -math.inf
+                e2 = -math.inf
                 for r in range(3):
                     for i in range(N):
                         step = X_new[r, i] - X[r, i]
-                        v1 = abs(step)
-                        v2 = abs(step - h * Xd[r, i])
-                        if v1 > e1 or v1 != v1:
-                            e1 = v1
-                        if v2 > e2 or v2 != v2:
-                            e2 = v2
-                err = max(e1, e2) / tol
+                        e1 = _np_max(e1, abs(step))
+                        e2 = _np_max(e2, abs(step - h * Xd[r, i]))
+                err = _py_max(e1, e2) / tol
                 if err <= 1.0:
-                    h_next = h * min(STEP_GROW_MAX, STEP_SAFETY / err) if err > 0 else h * STEP_GROW_MAX
+                    h_next = h * _py_min(STEP_GROW_MAX, STEP_SAFETY / err) if err > 0 else h * STEP_GROW_MAX
                     if h < hmax:
-                        h_next = max(h_next, hmax)
+                        h_next = _py_max(h_next, hmax)
                     break
-                h_next = h * max(STEP_SHRINK_MIN, STEP_SAFETY / err)
+                h_next = h * _py_max(STEP_SHRINK_MIN, STEP_SAFETY / err)
             rejected += 1
             if h_next < MIN_TIME_STEP:
                 par[Q_FAIL_T] = t
@@ -479,7 +496,7 @@ def advance(ops, buf, rz, par):
                 par[Q_FAIL_NEWTON] = 0.0 if good else 1.0
                 m = -math.inf
                 for i in range(N):
-                    m = max(m, X[0, i])
+                    m = _np_max(m, X[0, i])
                 par[Q_FAIL_T0MAX] = m
                 par[Q_SUBSTEPS] = substeps
                 par[Q_REJECTED] = rejected
