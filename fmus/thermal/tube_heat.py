@@ -71,6 +71,11 @@ formulation (Eqs. 38, 43), kept as is; refine near the root or use many elements
 
 The assembled matrices are tridiagonal and solved with LAPACK gtsv (faster than dense or banded solvers
 for n = 10..160, benchmarks/bench_thermal.py).
+
+Compiled path.  ``TubeHeat.advance`` runs as one numba call per communication step (tube_heat_nb.py, loaded by
+``load_kernel`` through jit_cache: 12x less time per step, docs/performance.md); ``advance_numpy`` here is its
+reference and its fallback (numba missing or BOOMSIM_NUMBA=0), with the same decisions and round-off agreement
+(tests/test_thermal_compiled.py).
 """
 from __future__ import annotations
 
