@@ -250,6 +250,12 @@ def test_compiled_state_pickles_and_continues_exactly(kernel):
     for f in FIELDS:
         assert np.array_equal(getattr(x, f), getattr(y, f)), f
     assert x.next_step == y.next_step and x.load_on == y.load_on
+    # the model itself pickles too (it did before the compiled path); the copy loads the kernel again
+    twin = pickle.loads(pickle.dumps(model))
+    z = twin.advance(copy, 1.2 + H, inputs)
+    assert twin.compiled and all(np.array_equal(getattr(x, f), getattr(z, f)) for f in FIELDS)
+    numpy_twin = pickle.loads(pickle.dumps(TubeHeat(model.config, compiled=False)))
+    assert not numpy_twin.compiled
 
 
 FALLBACK_SCRIPT = r'''

@@ -540,6 +540,14 @@ class TubeHeat:
             if self.kernel_status.module is None:
                 raise RuntimeError(f"compiled thermal kernel requested, but {self._kernel_status.message}")
 
+    def __getstate__(self):
+        # picklable as before the compiled path: the kernel module is not; a copy resolves it again on first use
+        state = dict(self.__dict__)
+        if state["_kernel_advance"] is not None:
+            state.update(_kernel_status=None, _kernel_advance=None)
+            state.pop("_ops", None)
+        return state
+
     @property
     def kernel_status(self):
         """jit_cache's report on the compiled kernel (``.module`` None: the numpy code runs); loads it if needed."""
