@@ -2,9 +2,12 @@
 
 numba's on-disk cache (``@njit(cache=True)``) is keyed by the source file's path and time stamp. An FMU is
 unpacked to a new folder at every instantiation, so a kernel imported from the FMU's resources would be
-compiled again each time (seconds). ``load(name)`` therefore copies ``fmus/structural/<name>.py`` to
-``$BOOMSIM_CACHE/jit/<name>-<sha256[:16]>/`` (default ``~/.cache/boomsim``; ``$BOOMSIM_JIT_CACHE`` overrides) and imports it from there under the
-module name ``boomsim_jit_<name>_<hash>``: one compile per machine and source version, then a warm import.
+compiled again each time (seconds). ``load(name)`` therefore copies ``<folder>/<name>.py`` (default folder
+fmus/structural) to ``$BOOMSIM_CACHE/jit/<name>-<sha256[:16]>/boomsim_jit_<name>_<sha256[:16]>/`` (default
+``~/.cache/boomsim``; ``$BOOMSIM_JIT_CACHE`` overrides) and imports it from there as a module of that package:
+one compile per machine and source version, then a warm import.  The thermal kernel package uses this file
+through the symlink ``fmus/thermal/jit_cache.py`` (shipped as a copy in the thermal FMUs): a module name of its
+own in each FMU, ``folder=`` its own package folder.
 
 Modules that call each other's kernels are loaded as one *group*: ``load(name, group=(...))`` copies every member
 into one package folder ``boomsim_jit_<first>_<hash>/`` (the hash over all members, so that a change in a callee,
@@ -24,7 +27,7 @@ environment forces that fallback (tests compare the two paths).
 from __future__ import annotations
 
 import hashlib
-import importlib.util
+import importlib
 import os
 import sys
 import tempfile
@@ -89,8 +92,9 @@ def _has_index(package: Path, members) -> bool:
 
 
 def load(name: str, announce=None, expected_seconds: float | None = None, label: str | None = None,
-         group: tuple[str, ...] | None = None) -> Loaded:
-    """Import the compiled kernel module ``fmus/structural/<name>.py`` (once per process) and warm it up.
+         group: tuple[str, ...] | None = None, folder: str | os.PathLike | None = None) -> Loaded:
+    """Import the compiled kernel module ``<folder>/<name>.py`` (default folder: fmus/structural; once per process)
+    and warm it up.
 
     ``group``: the modules compiled together with ``name`` (``name`` among them; default ``(name,)``), loaded as
     one package on the first call for any member.  ``announce(line)``, if given, is called before a first-ever
@@ -106,12 +110,12 @@ def load(name: str, announce=None, expected_seconds: float | None = None, label:
     if os.environ.get(DISABLE_VARIABLE, "1").strip() == "0":
         results = {m: Loaded(None, message=f"{DISABLE_VARIABLE}=0: the numpy kernels are used") for m in group}
     else:
-        results = _import(group, announce, expected_seconds, label or f"{name} kernel")
+        results = _import(group, announce, expected_seconds, label or f"{name} kernel", Path(folder or HERE))
     _LOADED.update(results)
     return results[name]
 
 
-def _import(group, announce, expected_seconds, label) -> dict[str, Loaded]:
+def _import(group, announce, expected_seconds, label, folder) -> dict[str, Loaded]:
     def failed(message):
         return {m: Loaded(None, message=message) for m in group}
     try:
@@ -119,7 +123,7 @@ def _import(group, announce, expected_seconds, label) -> dict[str, Loaded]:
     except Exception as exc:   # ImportError, or a numba/llvmlite that fails to load
         return failed(f"numba is not importable ({exc}); the numpy kernels are used, at their (several times "
                       f"lower) speed")
-    sources = [HERE / f"{m}.py" for m in group]
+    sources = [folder / f"{m}.py" for m in group]
     h = hashlib.sha256()
     for f in sources:
         h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
@@ -134,22 +138,14 @@ def _import(group, announce, expected_seconds, label) -> dict[str, Loaded]:
         about = f": ~{expected_seconds:.0f} s" if expected_seconds else ""
         announce(f"compiling the {label}, once per machine{about}")
     start = time.perf_counter()
-    modules = {}
+    pkg_name = f"boomsim_jit_{sources[0].stem}_{digest}"
     try:
-        if package is None:
-            # not writable: the repository's package itself (numba then caches nowhere and compiles each time)
-            for m in group:
-                modules[m] = importlib.import_module(f"fmus.structural.{m}")
-        else:
-            pkg_name = package.name
-            if pkg_name not in sys.modules:
-                spec = importlib.util.spec_from_file_location(pkg_name, package / "__init__.py",
-                                                              submodule_search_locations=[str(package)])
-                pkg = importlib.util.module_from_spec(spec)
-                sys.modules[pkg_name] = pkg
-                spec.loader.exec_module(pkg)
-            for m in group:
-                modules[m] = importlib.import_module(f"{pkg_name}.{m}")
+        if pkg_name not in sys.modules:
+            # a package whose modules are the copies (or, the cache not writable, the sources themselves)
+            pkg = ModuleType(pkg_name)
+            pkg.__path__ = [str(package or folder)]
+            sys.modules[pkg_name] = pkg
+        modules = {m: importlib.import_module(f"{pkg_name}.{m}") for m in group}
         for m in group:
             modules[m].warm_up()
     except Exception as exc:
