@@ -346,7 +346,7 @@ def test_first_load_announces_the_compile_once(tmp_path):
     assert second["module"] and not second["compiled"]
     assert not any("thermal kernel" in m for log in second["logs"] for m in log), second["logs"]
     assert "loaded the compiled thermal kernel" in second["message"]
-    assert Path(first["file"]).parent.parent == tmp_path / "jit" / "jit"
+    assert Path(first["file"]).parents[2] == tmp_path / "jit" / "jit"      # jit/<name>-<hash>/<package>/<file>
     assert Path(first["file"]).read_bytes() == (REPO / "fmus" / "thermal" / "tube_heat_nb.py").read_bytes()
 
 
