@@ -52,12 +52,14 @@ HEATED_SCENE_STEPS = {"run.communication_step": 0.04, "solver.time_step": 0.04, 
 
 def test_default_toml_is_the_default_scene_at_3_rpm_and_80_deg():
     """scenes/default.toml (Fig. 7b) is the default scene with hub.spin_rate_rpm = 3 and
-    heating.incidence_deg = 80 (the schema defaults are the first section-4 case, 0 rpm and 0 deg), and with
+    heating.incidence_deg = 80 (the schema defaults are the first section-4 case, 0 rpm and 0 deg), with
     the steps docs/accuracy.md recommends for heated scenes: H = h_max = 0.04 s with the midpoint hold (the
-    schema keeps 0.01 s and the constant hold of a plain FMI master)."""
+    schema keeps 0.01 s and the constant hold of a plain FMI master), and with the mesh and tolerance chosen
+    against the converged reference (docs/reference/README.md: 15 elements, 1e-7 m; the schema keeps the cheaper
+    10 elements and 1e-6 m)."""
     s, d = load_scene(SCENES / "default.toml"), default_scene()
     assert dict(s.values) == dict(d.values, **{"hub.spin_rate_rpm": 3.0, "heating.incidence_deg": 80.0},
-                                  **HEATED_SCENE_STEPS)
+                                  **HEATED_SCENE_STEPS, **{"boom.elements": 15, "solver.step_tolerance": 1e-7})
     assert s.name == "default" and s.explicit
 
 
@@ -254,7 +256,11 @@ def test_shipped_scenes_encode_their_case(name):
     heated = s["effects.heating"] != "off"
     steps = HEATED_SCENE_STEPS if heated else {"run.communication_step": 0.01, "solver.time_step": 0.01,
                                                "run.input_hold": "constant"}
-    assert {k: s[k] for k in steps} == steps and s["boom.elements"] == 10
+    assert {k: s[k] for k in steps} == steps
+    # the default scene's mesh and tolerance are chosen against the converged reference (docs/reference/README.md)
+    assert (s["boom.elements"], s["solver.step_tolerance"]) == ((15, 1e-7) if stem == "default" else
+                                                                (10, 1e-7) if stem.startswith("moving_beam") else
+                                                                (10, 1e-6))
     if stem.startswith("moving_beam"):
         assert s["boom.section"] == "rectangle" and s["effects.heating"] == "off"
         assert s["boom.width"] * s["boom.height"] == pytest.approx(1.4661e-3, rel=1e-4)
