@@ -60,6 +60,11 @@ RHO_A = RHO * 2.0 * math.pi * R_TUBE * H_WALL          # kg/m
 EI = E_MOD * math.pi * R_TUBE**3 * H_WALL              # N m2 (thin wall)
 
 
+# the measured values below are of scenes/default.toml at its former mesh and tolerance (10 elements, 1e-6 m);
+# the scene now runs 15 elements at 1e-7 m (docs/reference/README.md), which would move nodes and costs
+FORMER_DEFAULT = ("boom.elements=10", "solver.step_tolerance=1e-6")
+
+
 def _run(scene, overrides, expect_warning=False):
     """Run a scene file with overrides in memory; returns the Results (raises SimulationError on failure)."""
     with warnings.catch_warnings():
@@ -112,7 +117,7 @@ def heated_hard_start():
     """scenes/default.toml (Fig. 7b: free hub at 3 rpm, beta = 80 deg, coupled heating, 10 elements from
     0.1 m = 1 cm elements), 0-45 s (deployment ends at 39 s), the scene's steps h <= H = 0.04 s (adaptive,
     midpoint hold).  ~6 s wall."""
-    return _run("default.toml", ["run.end_time=45"])
+    return _run("default.toml", [*FORMER_DEFAULT, "run.end_time=45"])
 
 
 def test_heated_hard_start_from_0p1m_with_10_elements(heated_hard_start):
@@ -134,7 +139,8 @@ def test_heated_hard_start_from_0p1m_with_10_elements(heated_hard_start):
 
 
 def _ten_times_steps(step, overrides):
-    return _run("default.toml", ["run.end_time=45", f"solver.time_step={step}", f"run.communication_step={step}"]
+    return _run("default.toml", [*FORMER_DEFAULT, "run.end_time=45", f"solver.time_step={step}",
+                                 f"run.communication_step={step}"]
                 + overrides)
 
 
@@ -271,7 +277,8 @@ def test_thermal_shock_10x_flux_sun_switched_on_mid_deployment():
     the thermal bending towards -z reaches |w'| ~ 1.5 |z|/L ~ 8e-3 at the tip, i.e. up to -4.5 % of the
     load; measured rise 1.50 K vs 1.57 K); and T1 at the tip > 0 (the sunlit +z side is hotter)."""
     from scipy.integrate import solve_ivp
-    res = _run("default.toml", ["run.end_time=24", "heating.solar_flux=13500", "heating.sun_on_time=20"])
+    res = _run("default.toml", [*FORMER_DEFAULT, "run.end_time=24", "heating.solar_flux=13500",
+                                "heating.sun_on_time=20"])
     _check_numerics(res)
     t, T0, T1 = _col(res, "time"), _col(res, "T0[11]"), _col(res, "T1[11]")
     before = t <= 20.0
