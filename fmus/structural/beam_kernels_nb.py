@@ -502,32 +502,12 @@ def thermal_parts(T0, T1, T2, T_ref, E_alpha, xi_T, w_T, PTP, out):
 
 
 def warm_up():
-    """Call every kernel once on a one-element boom (float64 / int64 arrays, booleans, as the callers pass them),
-    so that compiling happens here and numba's cache holds the signatures the Newton iteration uses."""
-    n, rows, off, nc, mc = 1, 2, 12, 36, 2
-    Ak = np.zeros((3, rows, 64))
-    Ak[0, :, 0] = 1.0
-    A, sgn = np.zeros((rows, 64)), np.ones(rows)
-    Kg, K0 = np.zeros((28, 36)), np.zeros(36)
-    M8, eye8, l_power = np.zeros((8, 8)), np.eye(8), np.zeros(8)
-    per_element = np.zeros((n, 8, 8))
-    T8 = np.zeros((3, n, 8, 8))
-    update_time(np.zeros((5, 28, 36)), np.zeros((3, 36)), 0.5, 0.1, 0.0, True, eye8, l_power, eye8, per_element,
-                per_element, True, np.zeros((3, n, 8, 8)), Kg, K0, M8, T8, np.zeros((8, 8)))
-    update_rows(Ak, 0.5, A)
-    q, v = np.linspace(0.0, 1.0, nc), np.zeros(nc)
-    beam_forces(q, v, off, 0.5, Kg, K0, True, True, T8, off, np.zeros(3), nc)
-    element_forces(q, off, n, 0.5, Kg, K0, A, sgn, True)
-    boom_energies(q, v, off, n, 0.5, A, np.zeros(rows), sgn, M8, eye8, per_element, per_element, 0.1, True)
-    idx, vals = np.zeros(1, dtype=np.int64), np.zeros(1)
-    form_b, lam = np.zeros((mc, 24)), np.zeros(mc)
-    constraint_residual(q, q[:12], off, lam, idx, idx, vals, form_b, np.zeros(mc), 24, nc)
-    mass_product(q, off, n, M8, True, np.eye(12), off, 1.0, nc)
-    newton_residual(q, v, q, lam, q[:12], off, 0.5, Kg, K0, True, True, M8, T8, off, np.zeros(3), True, np.eye(12),
-                    1.0, idx, idx, vals, form_b, np.zeros(mc), 24, nc)
-    slot = np.zeros(n * 576 + 1 + 1 + 2, dtype=np.int64)
-    saddle_values(q, off, 0.5, Kg, K0, A, sgn, True, True, M8, T8, 1.0, 1.0, 1.0, q[:12], off, lam, idx, idx,
-                  vals, form_b, np.zeros((1, mc)), 24, idx, np.ones(1), slot, 1, idx)
+    """Compile (first-ever load) or load from numba's cache (later loads) what production calls from Python:
+    ``thermal_parts`` (the structural FMU's per-communication-step thermal matrix).  Every other kernel here runs
+    inside step_nb's compiled advance (compiled with it) or on the integrator's per-call path (the reference for
+    tests and the fallback when the stepper does not apply), where it compiles at its first call and is cached
+    on disk like the others: loading them all at every FMU instantiation cost 0.36 s of a 0.9 s warm start."""
+    n = 1
     T = np.full(n + 1, 300.0)
     thermal_parts(T, T, T, 290.0, 1.0, np.array([0.5]), np.array([1.0]), np.zeros((3, 1, 3, 8, 8)),
                   np.zeros((3, n, 8, 8)))

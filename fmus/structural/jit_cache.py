@@ -17,8 +17,8 @@ is loaded, warmed up and announced once per process, whichever member is asked f
 
 This is infrastructure beside the kernels, not a kernel: it does the file I/O so that they need none. A compiled
 module must be self-contained (it imports only numpy, numba, the standard library and members of its group) and
-define ``warm_up()``, which calls every kernel once on small inputs, so that compiling happens at load, not
-inside the first time step.
+define ``warm_up()``, which calls the kernels that production calls from Python once on small inputs, so that
+compiling (first-ever load) or loading them from numba's cache happens at load, not inside the first time step.
 
 ``load`` never raises for a missing or broken numba: it returns a ``Loaded`` with ``module=None`` and a
 ``message`` saying why, and the caller runs the numpy reference kernel instead. ``BOOMSIM_NUMBA=0`` in the
@@ -41,7 +41,7 @@ DISABLE_VARIABLE = "BOOMSIM_NUMBA"    # "0": use the numpy kernels
 # the structural kernels, compiled and loaded together (step_nb calls the other two)
 STRUCTURAL_GROUP = ("beam_kernels_nb", "saddle_lu_nb", "step_nb")
 STRUCTURAL_LABEL = "structural kernel"
-STRUCTURAL_COMPILE_SECONDS = 60.0     # first-ever compile of the group on 2 shared cores (measured: README)
+STRUCTURAL_COMPILE_SECONDS = 45.0     # first-ever compile of the group: 38-47 s measured on 2 shared cores
 
 
 @dataclass(frozen=True)
