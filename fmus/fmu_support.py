@@ -271,6 +271,10 @@ class BoomFmuBase(Fmi2Slave):
         self._int_out_pos: dict[int, int] = {}
         self._follows = {spec.name: spec.follows for spec in self.INPUTS}
         self._batch_plans: dict[tuple, Any] = {}
+        # the value-reference list of the last batch call per kind and its plan: a host repeats the same list
+        # every step, and comparing two lists is cheaper than hashing a new tuple (see _batch_plan)
+        self._last_plan: dict[str, tuple[list, Any]] = {}
+        self._budgets: dict[float, Any] = {}     # step size -> _work_budget (cleared when a parameter changes)
         for p in self.PARAMETERS:
             self._register_parameter(p)
         for spec in self.INPUTS:
@@ -307,6 +311,9 @@ class BoomFmuBase(Fmi2Slave):
 
     def _batch_plan(self, kind: str, vrs) -> np.ndarray | None:
         """Flat positions of ``vrs`` if every one is of ``kind`` ("in", "real_out", "int_out"), else None."""
+        last = self._last_plan.get(kind)
+        if last is not None and last[0] == vrs:
+            return last[1]
         key = (kind, tuple(vrs))
         plan = self._batch_plans.get(key, False)
         if plan is False:
@@ -317,15 +324,18 @@ class BoomFmuBase(Fmi2Slave):
                 plan = None
             if len(self._batch_plans) < 64:   # a host uses a few fixed lists; do not grow without bound
                 self._batch_plans[key] = plan
+        self._last_plan[kind] = (list(key[1]), plan)
         return plan
 
-    def _batched_get(self, kind, flat_name, fallback, vrs):
-        """Outputs only: one gather from the flat array ``flat_name``; anything else: pythonfmu's path."""
+    def _batched_get(self, kind, flat, call, vr_type, fallback, vrs):
+        """Outputs only: one gather from the flat array ``flat`` (kind "real_out" or "int_out"); anything else:
+        pythonfmu's per-variable path (``fallback``) after the checks of `_check_vrs`."""
         plan = self._batch_plan(kind, vrs)
         if plan is None:
-            return fallback(self, vrs)
-        self._ensure_model()
-        return getattr(self, flat_name)[plan].tolist()
+            return self._checked_call(call, vr_type, fallback, vrs)
+        if not self._initialized:           # before initialization the model is built on demand
+            self._ensure_model()
+        return flat[plan].tolist()
 
     def _check_vrs(self, call: str, kind: type, vrs, writing: bool) -> None:
         """Refuse (fmi2Fatal with this message: pythonfmu has no other way) a value reference that does not
@@ -352,27 +362,29 @@ class BoomFmuBase(Fmi2Slave):
     @_fmi_entry
     def get_real(self, vrs):
         """fmi2GetReal, batched (_batched_get)."""
-        return self._batched_get("real_out", "_real_out",
-                                 lambda slf, v: slf._checked_call("fmi2GetReal", Real, Fmi2Slave.get_real, v), vrs)
+        return self._batched_get("real_out", self._real_out, "fmi2GetReal", Real, Fmi2Slave.get_real, vrs)
 
     @_fmi_entry
     def get_integer(self, vrs):
         """fmi2GetInteger, batched like get_real."""
-        return self._batched_get("int_out", "_int_out",
-                                 lambda slf, v: slf._checked_call("fmi2GetInteger", Integer, Fmi2Slave.get_integer,
-                                                                  v), vrs)
+        return self._batched_get("int_out", self._int_out, "fmi2GetInteger", Integer, Fmi2Slave.get_integer, vrs)
 
     @_fmi_entry
     def set_real(self, vrs, values):
         """fmi2SetReal. Inputs only, all finite: one scatter into the flat array; anything else (parameters, a
-        non-finite value that must be reported by name): pythonfmu's per-variable path through the setters."""
+        non-finite value that must be reported by name): pythonfmu's per-variable path through the setters.
+
+        Finite is tested on the sum: a NaN or an infinity makes it non-finite, and so does an overflow of
+        finite values (then the per-variable path accepts them one by one)."""
         plan = self._batch_plan("in", vrs)
-        if plan is not None and self._fmi_state != TERMINATED:
-            vals = np.array(values, dtype=float)
-            if vals.shape == plan.shape and np.isfinite(vals).all():
-                self._in_flat[plan] = vals
-                self._touched_flat[plan] = True
-                return
+        if plan is not None and self._fmi_state != TERMINATED and len(values) == len(plan):
+            try:
+                if math.isfinite(sum(values)):
+                    self._in_flat[plan] = values     # all or nothing: numpy converts before it writes
+                    self._touched_flat[plan] = True
+                    return
+            except (TypeError, ValueError):      # not numbers, or not one per value reference
+                pass
         self._checked_call("fmi2SetReal", Real, Fmi2Slave.set_real, vrs, values)
 
     @_fmi_entry
@@ -449,22 +461,39 @@ class BoomFmuBase(Fmi2Slave):
     def _flatten_arrays(self):
         """Re-seat the input, touched and output arrays as views of flat arrays (registration order)."""
         def flat(arrays, dtype):
-            out = np.zeros(sum(a.size for a in arrays.values()), dtype)
+            """(flat array, name -> its entries there)."""
+            out, where = np.zeros(sum(a.size for a in arrays.values()), dtype), {}
             offset = 0
             for name, a in arrays.items():
                 view = out[offset:offset + a.size].reshape(a.shape)
                 view[...] = a
                 arrays[name] = view
+                where[name] = slice(offset, offset + a.size)
                 offset += a.size
-            return out
-        self._in_flat = flat(self._inputs, float)
-        self._touched_flat = flat(self._touched, bool)
+            return out, where
+        self._in_flat, in_where = flat(self._inputs, float)
+        self._touched_flat, _ = flat(self._touched, bool)
         reals = {o.name: self._outputs[o.name] for o in self.OUTPUTS if not o.integer}
         ints = {o.name: self._outputs[o.name] for o in self.OUTPUTS if o.integer}
-        self._real_out = flat(reals, float)
-        self._int_out = flat(ints, int)
+        self._real_out, where = flat(reals, float)
+        self._int_out, int_where = flat(ints, int)
+        where.update(int_where)
         self._outputs.update(reals)
         self._outputs.update(ints)
+        # what _input_arrays and _refresh_outputs walk every step, worked out once
+        self._in_layout = [(name, in_where[name], None if a.ndim == 1 else a.shape) for name, a in self._inputs.items()]
+        self._all_touched: set[str] = set()  # inputs whose every entry the host has set (see _input_arrays)
+        self._in_follows = [(spec.name, spec.follows) for spec in self.INPUTS if spec.follows is not None]
+        self._out_arrays = [(spec.key, self._outputs[spec.name], spec.scale) for spec in self.OUTPUTS
+                            if self._outputs[spec.name].ndim]
+        self._out_scalars = []              # (flat array, positions, kernel keys, scales or None) per type
+        for integer, target in ((False, self._real_out), (True, self._int_out)):
+            specs = [spec for spec in self.OUTPUTS if spec.integer == integer and not self._outputs[spec.name].ndim]
+            if specs:
+                positions = np.array([where[spec.name].start for spec in specs], dtype=np.intp)
+                scales = np.array([spec.scale for spec in specs])
+                self._out_scalars.append((target, positions, [spec.key for spec in specs],
+                                          None if (scales == 1.0).all() else scales))
 
     # ------------------------------------------------------------------ setters and getters
     def _set_parameter(self, p: Parameter, value):
@@ -486,6 +515,7 @@ class BoomFmuBase(Fmi2Slave):
             raise ValueError(f"boom.elements is fixed at build time: this FMU was built for "
                              f"{self.elements} elements, got {value!r} (rebuild with build_fmus.py --elements)")
         self._par[p.name] = value
+        self._budgets.clear()
 
     def _set_input(self, name: str, idx: tuple, vname: str, value):
         value = float(value)
@@ -522,7 +552,25 @@ class BoomFmuBase(Fmi2Slave):
         return self.model.outputs(self.state)
 
     def _refresh_outputs(self):
+        """Copy the kernel's outputs into the flat output arrays: the node arrays one by one, the scalars of each
+        type in one assignment. Anything unexpected (a wrong shape, a value that is not a number) goes through
+        `_refresh_outputs_checked`, which names the output."""
         out = self._kernel_outputs()
+        try:
+            for key, target, scale in self._out_arrays:
+                value = out[key]
+                if value.shape != target.shape:
+                    raise ValueError(key)
+                target[...] = value if scale == 1.0 else value * scale
+            for target, positions, keys, scales in self._out_scalars:
+                values = np.array([out[k] for k in keys])
+                if values.shape != positions.shape:
+                    raise ValueError(keys)
+                target[positions] = values if scales is None else values * scales
+        except (AttributeError, TypeError, ValueError):
+            self._refresh_outputs_checked(out)
+
+    def _refresh_outputs_checked(self, out: dict):
         for spec in self.OUTPUTS:
             value = out[spec.key]
             if spec.scale != 1.0:
@@ -587,30 +635,65 @@ class BoomFmuBase(Fmi2Slave):
             return self.model.advance(self.state, t_end, inputs)
         return self.model.advance(self.state, t_end, inputs, max_attempts=budget)
 
+    @staticmethod
+    def _step_call(current_time, step_size) -> str:
+        """The fmi2DoStep call as the refusal messages name it."""
+        return f"fmi2DoStep(currentCommunicationPoint = {current_time!r} s, communicationStepSize = {step_size!r} s)"
+
+    def _step_budget(self, step_size: float):
+        """`_work_budget` of ``step_size``, computed once per step size (the parameters are fixed after
+        initialization; a parameter change or a restored FMU state clears the memo)."""
+        try:
+            return self._budgets[step_size]
+        except KeyError:
+            if len(self._budgets) >= 64:        # a host with ever new step sizes: do not grow without bound
+                self._budgets.clear()
+            budget = self._budgets[step_size] = self._work_budget(step_size)
+            return budget
+
+    def _input_arrays(self) -> dict[str, np.ndarray]:
+        """The effective inputs for one advance, as arrays the kernel may keep: one copy of the flat input
+        array (a later fmi2SetReal does not reach them), with each ``follows`` input's untouched entries
+        replaced by its parameter value."""
+        flat = self._in_flat.copy()
+        arrays = {name: flat[where] if shape is None else flat[where].reshape(shape)
+                  for name, where, shape in self._in_layout}
+        for name, follows in self._in_follows:
+            if name not in self._all_touched:
+                touched = self._touched[name]
+                if touched.all():           # stays so until a restored FMU state (which clears the set)
+                    self._all_touched.add(name)
+                else:
+                    arrays[name] = np.where(touched, arrays[name], float(self._par[follows]))
+        return arrays
+
     @_fmi_entry
     def do_step(self, current_time: float, step_size: float) -> bool:
-        call = f"fmi2DoStep(currentCommunicationPoint = {current_time!r} s, communicationStepSize = {step_size!r} s)"
         if self._fmi_state != SLAVE_INITIALIZED:
-            return self._refuse(f"{call} is not allowed in state {self._fmi_state} (allowed in: "
-                                f"{SLAVE_INITIALIZED}, after fmi2ExitInitializationMode)")
+            return self._refuse(f"{self._step_call(current_time, step_size)} is not allowed in state "
+                                f"{self._fmi_state} (allowed in: {SLAVE_INITIALIZED}, after "
+                                f"fmi2ExitInitializationMode)")
         if not (math.isfinite(step_size) and step_size > 0.0):
-            return self._refuse(f"{call}: communicationStepSize must be a finite number > 0 s")
+            return self._refuse(f"{self._step_call(current_time, step_size)}: communicationStepSize must be a finite "
+                                f"number > 0 s")
         if not math.isfinite(current_time):
-            return self._refuse(f"{call}: currentCommunicationPoint must be a finite number")
+            return self._refuse(f"{self._step_call(current_time, step_size)}: currentCommunicationPoint must be a "
+                                f"finite number")
         t_kernel = current_time - self._start_time        # the kernel starts at t = 0 at the experiment's start
         t_end = t_kernel + step_size
         if self.kernel_time is not None:
             t_state = float(self.kernel_time(self.state))
             if abs(t_state - t_kernel) > TIME_TOL * max(1.0, abs(current_time)):
-                return self._refuse(f"{call}: the FMU state is at t = {t_state + self._start_time!r} s (restore "
-                                    f"the matching FMU state first); the state is unchanged")
-        budget = self._work_budget(step_size)
+                return self._refuse(f"{self._step_call(current_time, step_size)}: the FMU state is at t = "
+                                    f"{t_state + self._start_time!r} s (restore the matching FMU state first); the "
+                                    f"state is unchanged")
+        budget = self._step_budget(step_size)
         if budget is not None and budget[2] > MAX_WORK_PER_DO_STEP:
             key, h, needed, _ = budget
-            return self._refuse(f"{call} would need at least {needed} steps of {key} = {h!r} s, more than the "
-                                f"{MAX_WORK_PER_DO_STEP} one fmi2DoStep may take: use a shorter communication "
-                                f"step; the state stays at t = {current_time:.9g} s")
-        kernel_inputs = self._kernel_inputs({name: np.array(self._effective_input(name)) for name in self._inputs})
+            return self._refuse(f"{self._step_call(current_time, step_size)} would need at least {needed} steps of "
+                                f"{key} = {h!r} s, more than the {MAX_WORK_PER_DO_STEP} one fmi2DoStep may take: use "
+                                f"a shorter communication step; the state stays at t = {current_time:.9g} s")
+        kernel_inputs = self._kernel_inputs(self._input_arrays())
         try:
             state = self._advance(t_end, kernel_inputs, budget[3] if budget is not None else None)
         except self.SOLVER_ERRORS as err:
@@ -663,8 +746,10 @@ class BoomFmuBase(Fmi2Slave):
                              f"not to {self.MODEL_NAME} with {self.elements}")
         self._reset_solver_caches()
         self._par = dict(state["parameters"])
+        self._budgets.clear()
         self._start_time = float(state.get("start_time", 0.0))
         self._fmi_state = state.get("fmi_state", SLAVE_INITIALIZED if state["initialized"] else INSTANTIATED)
+        self._all_touched.clear()
         for k in self._inputs:     # in place: the arrays are views of the flat storage
             self._inputs[k][...] = state["inputs"][k]
             self._touched[k][...] = state["touched"][k]

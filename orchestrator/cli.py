@@ -443,3 +443,26 @@ def main(argv=None) -> int:
         except OSError:
             pass
         return 1
+
+
+def entry() -> None:
+    """The ``boomsim`` program (console script and ``python -m orchestrator``): `main`, then the process ends.
+
+    The end skips the interpreter's teardown, which after a run costs 0.2-0.3 s (freeing numba's, scipy's
+    and the FMUs' modules object by object) and serves no purpose in a process that ends: the atexit handlers
+    run (among them the FMU libraries' release in `fmi_host`), stdout and stderr are flushed, and every file
+    of the run was closed by the run itself. With other threads still alive, or if flushing fails, the
+    ordinary exit is taken.
+    """
+    import atexit
+    import threading
+    code = main()
+    if threading.active_count() > 1:
+        raise SystemExit(code)
+    atexit._run_exitfuncs()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        raise SystemExit(code) from None
+    os._exit(code if isinstance(code, int) and 0 <= code <= 255 else 1)

@@ -88,18 +88,16 @@ class _Gather:
 
     def __init__(self, blocks):
         self.n = sum(b.n for b in blocks)
-        self.parts, offset = [], 0
-        for b in blocks:
-            if b.n:
-                self.parts.append((b, slice(offset, offset + b.n)))
-            offset += b.n
+        self.blocks = [b for b in blocks if b.n]
+        self.views = tuple(b.view for b in self.blocks)
 
     def get(self) -> np.ndarray:
-        y = np.empty(self.n)
-        for b, where in self.parts:
+        """A new float array (the callers keep it while the buffers are refilled)."""
+        for b in self.blocks:
             b.fetch()
-            y[where] = b.view
-        return y
+        if len(self.views) == 1:
+            return self.views[0].astype(float)
+        return np.concatenate(self.views, dtype=float) if self.views else np.empty(0)
 
 
 class Participant:

@@ -124,20 +124,28 @@ class RunRecord:
         info = self.info
         if extra:
             coupling = info["coupling"]
-            coupling["iterations_total"] += extra[2]
-            coupling["iterations_max"] = max(coupling["iterations_max"], extra[2])
-            coupling["residual_max"] = max(coupling["residual_max"], extra[0])
-            coupling["residual_rz_max"] = max(coupling["residual_rz_max"], extra[1])
+            res, res_rz, k = extra
+            coupling["iterations_total"] += k
+            if k > coupling["iterations_max"]:
+                coupling["iterations_max"] = k
+            if res > coupling["residual_max"]:
+                coupling["residual_max"] = res
+            if res_rz > coupling["residual_rz_max"]:
+                coupling["residual_rz_max"] = res_rz
         if newton_it is not None:
             it = int(newton_it)
             newton = self.newton
             newton["sum"] += it
-            newton["max"] = max(newton["max"], it)
+            if it > newton["max"]:
+                newton["max"] = it
             newton["steps"] += 1
         if cres is not None:
-            self.cres_max = max(self.cres_max, float(abs(cres)))
-        info["steps"]["done"] = n + 1
-        info["steps"]["time_reached"] = t_next
+            cres = abs(float(cres))
+            if cres > self.cres_max:
+                self.cres_max = cres
+        steps = info["steps"]
+        steps["done"] = n + 1
+        steps["time_reached"] = t_next
 
     def append(self, row: np.ndarray) -> None:
         self.recorder.append(row)

@@ -182,6 +182,30 @@ def test_run_writes_results_scene_name_quietly_without_matplotlib(tmp_path, fmus
     assert json.loads((tmp_path / "results" / "quiet_case" / "run.json").read_text())["status"] == "completed"
 
 
+def test_program_end_runs_atexit_and_flushes_output(tmp_path, fmus):
+    """`boomsim` (cli.entry, also `python -m orchestrator`) ends the process without the interpreter's teardown:
+    the exit status is main's, stdout arrives whole through a pipe, atexit handlers run (after the command),
+    and a run's files are complete."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    code = ("import atexit, sys; atexit.register(print, 'atexit ran'); sys.argv = ['boomsim'] + sys.argv[1:]; "
+            "from orchestrator.cli import entry; entry(); print('not reached')")
+    proc = subprocess.run([sys.executable, "-c", code, "inspect", str(fmus["t"])], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "outputs (10):" in proc.stdout and proc.stdout.rstrip().endswith("atexit ran")
+    assert "not reached" not in proc.stdout
+    proc = subprocess.run([sys.executable, "-c", code, "inspect", str(tmp_path / "x.fmu")], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "x.fmu: no such FMU file" in proc.stderr
+    assert proc.stdout.strip() == "atexit ran"
+    scene = scene_file(tmp_path, fmus["s"], fmus["t"], name="ended")
+    proc = boomsim("run", scene, "--out", tmp_path / "ended")
+    assert proc.returncode == 0, proc.stderr
+    res = Results.load(tmp_path / "ended")
+    assert len(res.time) == 21 and res.time[-1] == 1.0
+    assert res.info["status"] == "completed"
+
+
 def test_progress_bar_on_a_terminal(tmp_path, fmus):
     """With stderr on a pseudo-terminal, the run draws a progress bar that reaches 100 %."""
     import pty

@@ -1,0 +1,277 @@
+"""Everything a boomsim run costs outside the kernels' ``advance``: fixed (process start, imports, FMU load,
+instantiation, initialisation, exit) and per communication step (the FMU wrappers' own ``do_step`` work, FMI
+get/set, the master loop).
+
+Each measurement is one child process that runs the CLI in-process (``orchestrator.cli.main(["run", scene,
+"--out", ...])``, i.e. ``boomsim run``) with timing wrappers put around, after the FMUs are instantiated:
+
+- the kernels' ``advance`` (``assembly.BoomStructure.advance``, ``tube_heat.TubeHeat.advance``) and their
+  output methods (``BoomStructure.outputs``, ``TubeHeat.field_outputs``), found in ``sys.modules`` (the FMU's
+  own copies of the kernel modules, loaded by pythonfmu into this interpreter);
+- the FMU classes' Python entry points (``do_step``, ``get_real``, ``get_integer``, ``set_real`` of the
+  per-FMU support module ``<script>_support``), so that the pythonfmu C++/ctypes layer is what remains of
+  the host-side figure;
+- the master's CSV writer (``results.Recorder.append``).
+
+A timing wrapper costs ~0.3-0.5 us per call (two ``perf_counter`` calls); with ~15 wrapped calls per
+communication step that is ~5-8 us per step, charged to the wrapped parts.  Per step:
+
+- ``structural do_step`` = the host's ``fmi2DoStep`` time (run.json ``wall_time.do_step.structural``),
+  split into the kernel's ``advance``, the kernel's ``outputs`` (refreshing the FMU's outputs), the rest of
+  the Python ``do_step`` (fmu_support: state machine, work budget, input conversion, output copy), and the
+  pythonfmu C++ + ctypes layer (the host's time minus the Python ``do_step``);
+- the same for the thermal FMU;
+- ``FMI get/set`` = run.json ``wall_time.fmi_get_set`` (the host's time inside fmi2Get/SetReal/Integer),
+  of which the FMUs' Python ``get_*``/``set_real``;
+- ``master`` = the loop minus the above (coupling arithmetic, run record, CSV rows), of which CSV rows.
+
+Fixed costs: ``interpreter`` (``python -c pass``, measured separately), ``imports`` (the child's import of
+the CLI and master modules), ``setup`` (run.json: FMU lookup, modelDescription, instantiation, start values,
+initialisation, opening the files; split by wrapping ``master._prepare``, ``Participant.instantiate`` and
+fmpy's ``exitInitializationMode``), ``exit`` (the child's ``main`` returning to the process exit, as seen by
+the parent: atexit hooks, interpreter shutdown).
+
+Usage (BOOMSIM_CACHE and BOOMSIM_JIT_CACHE as for any run)::
+
+    python benchmarks/bench_overhead.py                                   # this tree, 2 runs
+    python benchmarks/bench_overhead.py --compare /tmp/overhead-base --pairs 3   # old tree vs this, alternating
+    python benchmarks/bench_overhead.py --set run.coupling=jacobi --end-time 20
+
+With ``--compare OLD``, children of OLD and of this tree run alternately (old, new, old, new, ...) after one
+warm-up pair (which builds or loads the FMUs and the JIT cache), and the table gives each run and the
+ratios old/new per pair.  Asserts nothing (shared, noisy machines: compare ratios within one run).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE = "scenes/default.toml"
+
+
+# --------------------------------------------------------------------------------------------------
+# The child: one instrumented run
+# --------------------------------------------------------------------------------------------------
+def _timer(acc: dict, key: str, fn):
+    perf = time.perf_counter
+
+    def timed(*args, **kwargs):
+        c0 = perf()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            acc[key] = acc.get(key, 0.0) + (perf() - c0)
+            acc[key + "#"] = acc.get(key + "#", 0) + 1
+    timed.__wrapped_for_bench__ = fn
+    return timed
+
+
+def _wrap(acc: dict, key: str, cls, name: str) -> bool:
+    fn = cls.__dict__.get(name)
+    if fn is None or hasattr(fn, "__wrapped_for_bench__"):
+        return False
+    setattr(cls, name, _timer(acc, key, fn))
+    return True
+
+
+def _instrument_fmus(acc: dict) -> None:
+    """Wrap the kernels and the FMU entry points loaded so far (idempotent)."""
+    mods = sys.modules
+    kernel_targets = [("fmus.structural.assembly", "BoomStructure", "s", ("advance", "outputs")),
+                      ("fmus.thermal.tube_heat", "TubeHeat", "t", ("advance", "field_outputs", "outputs"))]
+    for mod, cls_name, tag, names in kernel_targets:
+        cls = getattr(mods.get(mod), cls_name, None)
+        if cls is not None:
+            for name in names:
+                _wrap(acc, f"{tag}.kernel.{name}", cls, name)
+    for mod, tag in (("boom_structure_fmu_support", "s"), ("boom_thermal_fmu_support", "t")):
+        base = getattr(mods.get(mod), "BoomFmuBase", None)
+        if base is not None:
+            for name in ("do_step", "get_real", "get_integer", "set_real"):
+                _wrap(acc, f"{tag}.py.{name}", base, name)
+
+
+def child(args) -> dict:
+    t_main = time.time()
+    tree = Path(args.tree).resolve()
+    sys.path.insert(0, str(tree))
+    os.chdir(tree)
+    from orchestrator import cli, fmi_host, master, results   # noqa: F401  (the imports timed)
+    from fmpy.fmi2 import FMU2Slave
+    t_imported = time.time()
+    assert Path(cli.__file__).resolve().is_relative_to(tree), cli.__file__
+
+    acc: dict = {}
+    inst = fmi_host.Participant.instantiate
+
+    def instantiate(self, cache):
+        c0 = time.perf_counter()
+        inst(self, cache)
+        acc["setup.instantiate"] = acc.get("setup.instantiate", 0.0) + time.perf_counter() - c0
+        _instrument_fmus(acc)
+    fmi_host.Participant.instantiate = instantiate
+    prep = master._prepare
+    master._prepare = _timer(acc, "setup.prepare", prep)
+    _wrap(acc, "setup.exit_init", FMU2Slave, "exitInitializationMode")
+    _wrap(acc, "master.csv", results.Recorder, "append")
+
+    argv = ["run", args.scene, "--out", args.out, "--quiet"]
+    for s in args.set or []:
+        argv += ["--set", s]
+    if args.end_time is not None:
+        argv += ["--set", f"run.end_time={args.end_time}"]
+    t_run = time.time()
+    code = cli.main(argv)
+    t_done = time.time()
+    info = json.loads((Path(args.out) / "run.json").read_text())
+    return {"code": code, "t_main": t_main, "t_imported": t_imported, "t_run": t_run, "t_done": t_done,
+            "wall_time": info["wall_time"], "steps": info["steps"]["done"], "acc": acc,
+            "tree": str(tree)}
+
+
+# --------------------------------------------------------------------------------------------------
+# The parent: children, alternating, and the table
+# --------------------------------------------------------------------------------------------------
+def run_child(tree: Path, args, out: Path) -> dict:
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--tree", str(tree), "--out", str(out),
+           "--scene", args.scene]
+    for s in args.set or []:
+        cmd += ["--set", s]
+    if args.end_time is not None:
+        cmd += ["--end-time", str(args.end_time)]
+    t_spawn = time.time()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _, status, usage = os.wait4(proc.pid, 0)
+    t_end = time.time()
+    stdout, stderr = proc.stdout.read(), proc.stderr.read()
+    if status != 0:
+        raise SystemExit(f"child failed ({status}):\n{stderr[-3000:]}")
+    r = json.loads(stdout.strip().splitlines()[-1])
+    r.update(t_spawn=t_spawn, t_end=t_end, cpu=usage.ru_utime + usage.ru_stime)
+    return r
+
+
+def interpreter_start(n: int = 5) -> float:
+    best = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "pass"], check=True)
+        best.append(time.perf_counter() - t0)
+    return statistics.median(best)
+
+
+def split(r: dict) -> dict:
+    """Seconds per part of one child run."""
+    w, a = r["wall_time"], r["acc"]
+    ds, gs = w["do_step"], w["fmi_get_set"]
+    st = sum(w.get("fmu_state", {}).values())
+    f = {}
+    f["process wall"] = r["t_end"] - r["t_spawn"]
+    f["child CPU"] = r["cpu"]
+    f["start + imports"] = r["t_imported"] - r["t_spawn"]
+    f["CLI before master.run (scene)"] = r["t_run"] - r["t_imported"] + r["t_done"] - r["t_run"] - w["total"]
+    f["setup (run.json)"] = w["setup"]
+    f["  prepare (find FMUs, modelDescription)"] = a.get("setup.prepare", 0.0)
+    f["  instantiate (unpack, import, load JIT)"] = a.get("setup.instantiate", 0.0)
+    f["  structural exitInitializationMode"] = a.get("setup.exit_init", 0.0)
+    f["after loop (finish, close)"] = max(0.0, w["total"] - w["setup"] - w["loop"])
+    f["exit (atexit, shutdown)"] = r["t_end"] - r["t_done"]
+    f["loop"] = w["loop"]
+    for tag, role in (("s", "structural"), ("t", "thermal")):
+        host = ds.get(role, 0.0)
+        py = a.get(f"{tag}.py.do_step", 0.0)
+        adv = a.get(f"{tag}.kernel.advance", 0.0)
+        outs = a.get(f"{tag}.kernel.outputs", 0.0) + a.get(f"{tag}.kernel.field_outputs", 0.0)
+        f[f"{role} do_step"] = host
+        f[f"  {role} kernel advance"] = adv
+        f[f"  {role} kernel outputs()"] = outs
+        f[f"  {role} wrapper Python (fmu_support)"] = py - adv - outs
+        f[f"  {role} pythonfmu C++ + ctypes"] = host - py
+        f[f"  {role} do_step minus advance"] = host - adv
+    py_gs = sum(a.get(f"{tag}.py.{n}", 0.0) for tag in "st" for n in ("get_real", "get_integer", "set_real"))
+    f["FMI get/set"] = gs
+    f["  FMUs' Python get/set"] = py_gs
+    f["  pythonfmu C++ + ctypes"] = gs - py_gs
+    f["FMU state save/restore"] = st
+    f["master"] = w["loop"] - sum(ds.values()) - gs - st
+    f["  CSV rows"] = a.get("master.csv", 0.0)
+    f["overhead per step (all but advance)"] = (w["loop"] - a.get("s.kernel.advance", 0.0)
+                                                - a.get("t.kernel.advance", 0.0))
+    return f
+
+
+PER_STEP = ("loop", "structural do_step", "thermal do_step", "FMI get/set", "FMU state save/restore", "master",
+            "overhead per step")
+
+
+def _per_step(name: str) -> bool:
+    return any(name.strip().startswith(p) for p in PER_STEP) or name.startswith("  ") and not name.startswith(
+        "  prepare") and not name.startswith("  instantiate") and not name.startswith("  structural exitInit")
+
+
+def table(runs: list[tuple[str, dict]], interp: float) -> str:
+    steps = runs[0][1]["steps"]
+    splits = [(label, split(r)) for label, r in runs]
+    names = list(splits[0][1])
+    head = "| part | " + " | ".join(f"{lb} [s]" for lb, _ in splits) + " | " + " | ".join(
+        f"{lb} [us/step]" for lb, _ in splits) + " |"
+    lines = [f"{steps} communication steps; interpreter start (python -c pass, median of 5) {interp:.3f} s", "",
+             head, "|" + "---|" * (1 + 2 * len(splits))]
+    for name in names:
+        secs = " | ".join(f"{f[name]:.3f}" for _, f in splits)
+        per = " | ".join((f"{1e6 * f[name] / steps:.0f}" if _per_step(name) else "") for _, f in splits)
+        lines.append(f"| {name} | {secs} | {per} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--tree", default=str(ROOT), help=argparse.SUPPRESS)
+    ap.add_argument("--out", help=argparse.SUPPRESS)
+    ap.add_argument("--scene", default=SCENE)
+    ap.add_argument("--set", action="append", help="scene override KEY=V (repeatable)")
+    ap.add_argument("--end-time", type=float, default=None, help="run.end_time [s] (default: the scene's)")
+    ap.add_argument("--compare", metavar="OLD_TREE", help="a checkout of the old code, run alternately")
+    ap.add_argument("--pairs", type=int, default=2, help="measured runs per tree (after one warm-up)")
+    args = ap.parse_args(argv)
+    if args.child:
+        print(json.dumps(child(args)))
+        return 0
+    trees = [("old", Path(args.compare).resolve()), ("new", ROOT)] if args.compare else [("new", ROOT)]
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, tree in trees:          # warm-up: builds or loads the FMUs, fills the JIT cache
+            run_child(tree, args, Path(tmp) / f"warm-{label}")
+        runs = []
+        for i in range(args.pairs):
+            for label, tree in trees:
+                runs.append((f"{label}{i + 1}", run_child(tree, args, Path(tmp) / f"{label}{i}")))
+                print(f"# {label}{i + 1}: process wall {runs[-1][1]['t_end'] - runs[-1][1]['t_spawn']:.2f} s",
+                      file=sys.stderr)
+    interp = interpreter_start()
+    print(f"scene {args.scene} {' '.join(args.set or [])} end_time {args.end_time or 'scene'}; "
+          f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; load {os.getloadavg()[0]:.2f}")
+    print(table(runs, interp))
+    if args.compare:
+        print()
+        print("ratio old/new per pair:")
+        keys = ["process wall", "child CPU", "setup (run.json)", "loop", "structural do_step",
+                "  structural do_step minus advance", "thermal do_step", "  thermal do_step minus advance",
+                "FMI get/set", "master", "overhead per step (all but advance)"]
+        for i in range(args.pairs):
+            o, n = split(runs[2 * i][1]), split(runs[2 * i + 1][1])
+            print(f"pair {i + 1}: " + "; ".join(f"{k.strip()} {o[k] / n[k]:.2f}" if n[k] > 0 else f"{k.strip()} -"
+                                              for k in keys))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
