@@ -60,8 +60,12 @@ SCENE = "scenes/default.toml"
 # --------------------------------------------------------------------------------------------------
 # The child: one instrumented run
 # --------------------------------------------------------------------------------------------------
+CLOCK = {"cpu": time.process_time, "wall": time.perf_counter}
+_clock = time.process_time             # the child's clock (--clock)
+
+
 def _timer(acc: dict, key: str, fn):
-    perf = time.perf_counter
+    perf = _clock
 
     def timed(*args, **kwargs):
         c0 = perf()
@@ -75,7 +79,7 @@ def _timer(acc: dict, key: str, fn):
 
 
 def _wrap(acc: dict, key: str, cls, name: str) -> bool:
-    fn = cls.__dict__.get(name)
+    fn = getattr(cls, name, None)
     if fn is None or hasattr(fn, "__wrapped_for_bench__"):
         return False
     setattr(cls, name, _timer(acc, key, fn))
@@ -99,7 +103,11 @@ def _instrument_fmus(acc: dict) -> None:
                 _wrap(acc, f"{tag}.py.{name}", base, name)
 
 
-def child(args) -> dict:
+def child(args) -> None:
+    """One run as the program runs it: ``cli.entry`` where the tree has it (else ``SystemExit(cli.main())``,
+    as its ``python -m orchestrator`` does); the figures are printed by an atexit handler, so that ``exit`` is
+    what the program's own end costs after that."""
+    import atexit
     t_main = time.time()
     tree = Path(args.tree).resolve()
     sys.path.insert(0, str(tree))
@@ -109,52 +117,104 @@ def child(args) -> dict:
     t_imported = time.time()
     assert Path(cli.__file__).resolve().is_relative_to(tree), cli.__file__
 
+    global _clock
+    _clock = CLOCK[args.clock]
+    from orchestrator import coupling, run_record
     acc: dict = {}
     inst = fmi_host.Participant.instantiate
 
     def instantiate(self, cache):
-        c0 = time.perf_counter()
+        c0 = _clock()
         inst(self, cache)
-        acc["setup.instantiate"] = acc.get("setup.instantiate", 0.0) + time.perf_counter() - c0
+        acc["setup.instantiate"] = acc.get("setup.instantiate", 0.0) + _clock() - c0
         _instrument_fmus(acc)
     fmi_host.Participant.instantiate = instantiate
+
+    # the host's side on the same clock: its fmi2DoStep calls, its get/set calls, the loop
+    exchange_init = coupling.Exchange.__init__
+
+    def init(self, *a, **k):
+        exchange_init(self, *a, **k)
+        self.s_step = _timer(acc, "host.s.do_step", self.s_step)
+        if self.heated:
+            self.t_step = _timer(acc, "host.t.do_step", self.t_step)
+        gathers = [self.get_s.__self__] + ([self.get_t.__self__] if self.heated else [])
+        blocks = [self.t_in, self.s_in] if self.heated else []
+        for g in gathers:               # this tree's _Gather.blocks, or the older _Gather.parts of (block, slice)
+            blocks += list(getattr(g, "blocks", None) or [b for b, _ in g.parts])
+        for b in blocks:
+            b._get = _timer(acc, "host.getset", b._get)
+            b._set = _timer(acc, "host.getset", b._set)
+    coupling.Exchange.__init__ = init
+    start_loop, end_loop = run_record.RunRecord.start_loop, run_record.RunRecord.end_loop
+
+    def start(self):
+        start_loop(self)
+        acc["host.loop0"] = _clock()
+
+    def end(self):
+        end_loop(self)
+        acc["host.loop"] = _clock() - acc["host.loop0"]
+    run_record.RunRecord.start_loop, run_record.RunRecord.end_loop = start, end
     prep = master._prepare
     master._prepare = _timer(acc, "setup.prepare", prep)
     _wrap(acc, "setup.exit_init", FMU2Slave, "exitInitializationMode")
     _wrap(acc, "master.csv", results.Recorder, "append")
+    for name in ("getFMUstate", "setFMUstate", "freeFMUstate"):
+        _wrap(acc, "host.state", FMU2Slave, name)
 
     argv = ["run", args.scene, "--out", args.out, "--quiet"]
     for s in args.set or []:
         argv += ["--set", s]
     if args.end_time is not None:
         argv += ["--set", f"run.end_time={args.end_time}"]
+
+    def report():
+        t_done = time.time()
+        info = json.loads((Path(args.out) / "run.json").read_text())
+        print(json.dumps({"t_main": t_main, "t_imported": t_imported, "t_run": t_run, "t_done": t_done,
+                          "wall_time": info["wall_time"], "steps": info["steps"]["done"], "acc": acc,
+                          "tree": str(tree)}), flush=True)
+    atexit.register(report)
+    sys.argv = ["boomsim", *argv]
     t_run = time.time()
-    code = cli.main(argv)
-    t_done = time.time()
-    info = json.loads((Path(args.out) / "run.json").read_text())
-    return {"code": code, "t_main": t_main, "t_imported": t_imported, "t_run": t_run, "t_done": t_done,
-            "wall_time": info["wall_time"], "steps": info["steps"]["done"], "acc": acc,
-            "tree": str(tree)}
+    if hasattr(cli, "entry"):
+        cli.entry()
+    raise SystemExit(cli.main(argv))
 
 
 # --------------------------------------------------------------------------------------------------
 # The parent: children, alternating, and the table
 # --------------------------------------------------------------------------------------------------
 def run_child(tree: Path, args, out: Path) -> dict:
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--tree", str(tree), "--out", str(out),
-           "--scene", args.scene]
+    """One child run; ``args.plain``: the plain program (``python -m orchestrator run``, no timing wrappers)."""
+    if args.plain:
+        cmd = [sys.executable, "-m", "orchestrator", "run", args.scene, "--out", str(out), "--quiet"]
+        if args.end_time is not None:
+            cmd += ["--set", f"run.end_time={args.end_time}"]
+    else:
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--tree", str(tree), "--out", str(out),
+               "--scene", args.scene, "--clock", args.clock]
+        if args.end_time is not None:
+            cmd += ["--end-time", str(args.end_time)]
     for s in args.set or []:
         cmd += ["--set", s]
-    if args.end_time is not None:
-        cmd += ["--end-time", str(args.end_time)]
-    t_spawn = time.time()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _, status, usage = os.wait4(proc.pid, 0)
-    t_end = time.time()
-    stdout, stderr = proc.stdout.read(), proc.stderr.read()
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    with tempfile.TemporaryFile("w+") as so, tempfile.TemporaryFile("w+") as se:
+        t_spawn = time.time()
+        proc = subprocess.Popen(cmd, stdout=so, stderr=se, text=True, cwd=tree, env=env)
+        _, status, usage = os.wait4(proc.pid, 0)
+        t_end = time.time()
+        so.seek(0)
+        se.seek(0)
+        stdout, stderr = so.read(), se.read()
     if status != 0:
         raise SystemExit(f"child failed ({status}):\n{stderr[-3000:]}")
-    r = json.loads(stdout.strip().splitlines()[-1])
+    if args.plain:
+        info = json.loads((out / "run.json").read_text())
+        r = {"wall_time": info["wall_time"], "steps": info["steps"]["done"], "acc": {}}
+    else:
+        r = json.loads(stdout.strip().splitlines()[-1])
     r.update(t_spawn=t_spawn, t_end=t_end, cpu=usage.ru_utime + usage.ru_stime)
     return r
 
@@ -168,43 +228,54 @@ def interpreter_start(n: int = 5) -> float:
     return statistics.median(best)
 
 
+nan = float("nan")
+
+
 def split(r: dict) -> dict:
     """Seconds per part of one child run."""
     w, a = r["wall_time"], r["acc"]
-    ds, gs = w["do_step"], w["fmi_get_set"]
+    ds, gs, loop = w["do_step"], w["fmi_get_set"], w["loop"]
     st = sum(w.get("fmu_state", {}).values())
+    if "host.loop" in a:                # the host's side timed by the child on its own clock (--clock)
+        ds = {"structural": a.get("host.s.do_step", 0.0), "thermal": a.get("host.t.do_step", 0.0)}
+        gs, loop, st = a.get("host.getset", 0.0), a["host.loop"], a.get("host.state", 0.0)
     f = {}
     f["process wall"] = r["t_end"] - r["t_spawn"]
     f["child CPU"] = r["cpu"]
-    f["start + imports"] = r["t_imported"] - r["t_spawn"]
-    f["CLI before master.run (scene)"] = r["t_run"] - r["t_imported"] + r["t_done"] - r["t_run"] - w["total"]
+    plain = "t_done" not in r
+
+    def g(key, default=0.0):            # a wrapped part's time (nan for a plain child: nothing was wrapped)
+        return nan if plain else a.get(key, default)
+    f["start + imports"] = nan if plain else r["t_imported"] - r["t_spawn"]
+    f["CLI before master.run (scene)"] = nan if plain else r["t_done"] - r["t_imported"] - w["total"]
     f["setup (run.json)"] = w["setup"]
-    f["  prepare (find FMUs, modelDescription)"] = a.get("setup.prepare", 0.0)
-    f["  instantiate (unpack, import, load JIT)"] = a.get("setup.instantiate", 0.0)
-    f["  structural exitInitializationMode"] = a.get("setup.exit_init", 0.0)
+    f["  prepare (find FMUs, modelDescription)"] = g("setup.prepare", 0.0)
+    f["  instantiate (unpack, import, load JIT)"] = g("setup.instantiate", 0.0)
+    f["  structural exitInitializationMode"] = g("setup.exit_init", 0.0)
     f["after loop (finish, close)"] = max(0.0, w["total"] - w["setup"] - w["loop"])
-    f["exit (atexit, shutdown)"] = r["t_end"] - r["t_done"]
-    f["loop"] = w["loop"]
+    f["exit (atexit, shutdown)"] = nan if plain else r["t_end"] - r["t_done"]
+    f["process wall - run.json total"] = f["process wall"] - w["total"]
+    f["loop"] = loop
     for tag, role in (("s", "structural"), ("t", "thermal")):
         host = ds.get(role, 0.0)
-        py = a.get(f"{tag}.py.do_step", 0.0)
-        adv = a.get(f"{tag}.kernel.advance", 0.0)
-        outs = a.get(f"{tag}.kernel.outputs", 0.0) + a.get(f"{tag}.kernel.field_outputs", 0.0)
+        py = g(f"{tag}.py.do_step", 0.0)
+        adv = g(f"{tag}.kernel.advance", 0.0)
+        outs = g(f"{tag}.kernel.outputs", 0.0) + g(f"{tag}.kernel.field_outputs", 0.0)
         f[f"{role} do_step"] = host
         f[f"  {role} kernel advance"] = adv
         f[f"  {role} kernel outputs()"] = outs
         f[f"  {role} wrapper Python (fmu_support)"] = py - adv - outs
         f[f"  {role} pythonfmu C++ + ctypes"] = host - py
         f[f"  {role} do_step minus advance"] = host - adv
-    py_gs = sum(a.get(f"{tag}.py.{n}", 0.0) for tag in "st" for n in ("get_real", "get_integer", "set_real"))
+    py_gs = sum(g(f"{tag}.py.{n}") for tag in "st" for n in ("get_real", "get_integer", "set_real"))
     f["FMI get/set"] = gs
     f["  FMUs' Python get/set"] = py_gs
     f["  pythonfmu C++ + ctypes"] = gs - py_gs
     f["FMU state save/restore"] = st
-    f["master"] = w["loop"] - sum(ds.values()) - gs - st
-    f["  CSV rows"] = a.get("master.csv", 0.0)
-    f["overhead per step (all but advance)"] = (w["loop"] - a.get("s.kernel.advance", 0.0)
-                                                - a.get("t.kernel.advance", 0.0))
+    f["master"] = loop - sum(ds.values()) - gs - st
+    f["  CSV rows"] = g("master.csv", 0.0)
+    f["overhead per step (all but advance)"] = (loop - g("s.kernel.advance", 0.0)
+                                                - g("t.kernel.advance", 0.0))
     return f
 
 
@@ -226,6 +297,8 @@ def table(runs: list[tuple[str, dict]], interp: float) -> str:
     lines = [f"{steps} communication steps; interpreter start (python -c pass, median of 5) {interp:.3f} s", "",
              head, "|" + "---|" * (1 + 2 * len(splits))]
     for name in names:
+        if all(f[name] != f[name] for _, f in splits):      # nan everywhere (plain children): no row
+            continue
         secs = " | ".join(f"{f[name]:.3f}" for _, f in splits)
         per = " | ".join((f"{1e6 * f[name] / steps:.0f}" if _per_step(name) else "") for _, f in splits)
         lines.append(f"| {name} | {secs} | {per} |")
@@ -242,10 +315,15 @@ def main(argv=None) -> int:
     ap.add_argument("--end-time", type=float, default=None, help="run.end_time [s] (default: the scene's)")
     ap.add_argument("--compare", metavar="OLD_TREE", help="a checkout of the old code, run alternately")
     ap.add_argument("--pairs", type=int, default=2, help="measured runs per tree (after one warm-up)")
+    ap.add_argument("--clock", choices=sorted(CLOCK), default="cpu",
+                    help="clock of the child's timers: cpu (process CPU time, default: a shared machine's "
+                         "preemption is not charged to whatever part was running) or wall (perf_counter)")
+    ap.add_argument("--plain", action="store_true",
+                    help="children are plain `python -m orchestrator run` (no timing wrappers): process wall, CPU "
+                         "and run.json's split only")
     args = ap.parse_args(argv)
     if args.child:
-        print(json.dumps(child(args)))
-        return 0
+        child(args)
     trees = [("old", Path(args.compare).resolve()), ("new", ROOT)] if args.compare else [("new", ROOT)]
     with tempfile.TemporaryDirectory() as tmp:
         for label, tree in trees:          # warm-up: builds or loads the FMUs, fills the JIT cache
@@ -258,6 +336,8 @@ def main(argv=None) -> int:
                       file=sys.stderr)
     interp = interpreter_start()
     print(f"scene {args.scene} {' '.join(args.set or [])} end_time {args.end_time or 'scene'}; "
+          f"parts timed on the {'wall clock' if args.plain else args.clock + ' clock'} "
+          f"(process wall, setup: wall; child CPU: os.wait4); "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; load {os.getloadavg()[0]:.2f}")
     print(table(runs, interp))
     if args.compare:
