@@ -13,8 +13,11 @@ Each measurement is one child process that runs the CLI in-process (``orchestrat
   the host-side figure;
 - the master's CSV writer (``results.Recorder.append``).
 
-A timing wrapper costs ~0.3-0.5 us per call (two ``perf_counter`` calls); with ~15 wrapped calls per
-communication step that is ~5-8 us per step, charged to the wrapped parts.  Per step:
+The timers read the thread's CPU time by default (``--clock cpu``: ``time.thread_time``), so that on a shared
+machine the time other processes hold the core is charged to no part; ``--clock wall`` reads ``perf_counter``.
+A timed call costs two clock reads (measured and printed: ~0.5 us each for ``thread_time`` on the 2-core VM,
+~0.1 us for ``perf_counter``), ~20 timed calls per communication step; most of that lands in the part that
+encloses the timed call (the master, or the host's do_step around the FMU's).  Per step:
 
 - ``structural do_step`` = the host's ``fmi2DoStep`` time (run.json ``wall_time.do_step.structural``),
   split into the kernel's ``advance``, the kernel's ``outputs`` (refreshing the FMU's outputs), the rest of
@@ -60,8 +63,8 @@ SCENE = "scenes/default.toml"
 # --------------------------------------------------------------------------------------------------
 # The child: one instrumented run
 # --------------------------------------------------------------------------------------------------
-CLOCK = {"cpu": time.process_time, "wall": time.perf_counter}
-_clock = time.process_time             # the child's clock (--clock)
+CLOCK = {"cpu": time.thread_time, "wall": time.perf_counter}   # thread_time: the run is one thread's work
+_clock = time.thread_time              # the child's clock (--clock)
 
 
 def _timer(acc: dict, key: str, fn):
@@ -288,6 +291,12 @@ def _per_step(name: str) -> bool:
         "  prepare") and not name.startswith("  instantiate") and not name.startswith("  structural exitInit")
 
 
+def clock_read_cost(clock) -> float:
+    """Seconds per read of ``clock`` (best of 5 x 20000)."""
+    import timeit
+    return min(timeit.repeat(clock, number=20000, repeat=5)) / 20000
+
+
 def table(runs: list[tuple[str, dict]], interp: float) -> str:
     steps = runs[0][1]["steps"]
     splits = [(label, split(r)) for label, r in runs]
@@ -316,7 +325,7 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", metavar="OLD_TREE", help="a checkout of the old code, run alternately")
     ap.add_argument("--pairs", type=int, default=2, help="measured runs per tree (after one warm-up)")
     ap.add_argument("--clock", choices=sorted(CLOCK), default="cpu",
-                    help="clock of the child's timers: cpu (process CPU time, default: a shared machine's "
+                    help="clock of the child's timers: cpu (the thread's CPU time, default: a shared machine's "
                          "preemption is not charged to whatever part was running) or wall (perf_counter)")
     ap.add_argument("--plain", action="store_true",
                     help="children are plain `python -m orchestrator run` (no timing wrappers): process wall, CPU "
@@ -335,6 +344,10 @@ def main(argv=None) -> int:
                 print(f"# {label}{i + 1}: process wall {runs[-1][1]['t_end'] - runs[-1][1]['t_spawn']:.2f} s",
                       file=sys.stderr)
     interp = interpreter_start()
+    timed = [sum(v for k, v in r["acc"].items() if k.endswith("#")) / max(1, r["steps"]) for _, r in runs]
+    if not args.plain:
+        print(f"timers: {min(timed):.0f}-{max(timed):.0f} timed calls per communication step, "
+              f"{1e6 * clock_read_cost(CLOCK[args.clock]):.2f} us per read of the {args.clock} clock")
     print(f"scene {args.scene} {' '.join(args.set or [])} end_time {args.end_time or 'scene'}; "
           f"parts timed on the {'wall clock' if args.plain else args.clock + ' clock'} "
           f"(process wall, setup: wall; child CPU: os.wait4); "

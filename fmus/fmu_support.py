@@ -312,7 +312,7 @@ class BoomFmuBase(Fmi2Slave):
     def _batch_plan(self, kind: str, vrs) -> np.ndarray | None:
         """Flat positions of ``vrs`` if every one is of ``kind`` ("in", "real_out", "int_out"), else None."""
         last = self._last_plan.get(kind)
-        if last is not None and last[0] == vrs:
+        if last is not None and type(vrs) is list and last[0] == vrs:     # pythonfmu passes a list
             return last[1]
         key = (kind, tuple(vrs))
         plan = self._batch_plans.get(key, False)

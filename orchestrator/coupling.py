@@ -105,9 +105,9 @@ class Exchange:
     def fill(self, row: np.ndarray, t: float, extra=()) -> np.ndarray:
         """One results.csv row in place: time, structural outputs, thermal outputs, coupling columns."""
         row[0] = t
-        np.take(self.y_s, self.s_perm, out=row[self.s_cols], mode="clip")   # a permutation: clip never acts
+        self.y_s.take(self.s_perm, out=row[self.s_cols], mode="clip")   # a permutation: clip never acts
         if self.heated:
-            np.take(self.y_t, self.t_perm, out=row[self.t_cols], mode="clip")
+            self.y_t.take(self.t_perm, out=row[self.t_cols], mode="clip")
             row[self.extra_cols] = extra
         return row
 
