@@ -186,6 +186,38 @@ def child(args) -> None:
     raise SystemExit(cli.main(argv))
 
 
+def kernel_outputs_split(seconds: float = 1.0) -> None:
+    """What ``BoomStructure.outputs`` (the structural kernel's output method, called once per fmi2DoStep) spends
+    its time on, hot (best of 5 x 3000 calls) on a 10-element state after ``seconds`` of the default scene."""
+    import timeit
+    sys.path.insert(0, str(ROOT))
+    import numpy as np
+    from fmus.structural import rigid_hub
+    from fmus.structural.boom_structure_fmu import BoomStructureFmu
+    fmu = BoomStructureFmu(instance_name="outputs", elements=10)
+    fmu.setup_experiment(0.0)
+    fmu.enter_initialization_mode()
+    fmu.exit_initialization_mode()
+    m, st = fmu.model, fmu.state
+    for k in range(round(seconds / 0.04)):
+        st = m.advance(st, 0.04 * (k + 1), fmu._kernel_inputs(fmu._input_arrays()))
+    a, c = st.alpha, m.config
+    qh, _ = m.hub_coordinates(st)
+    parts = {"outputs() as a whole": lambda: m.outputs(st),
+             "constraint_values": lambda: m.constraint_values(a.q, a.t),
+             "max |Phi| of them": (lambda Phi: lambda: float(np.max(np.abs(Phi))))(m.constraint_values(a.q, a.t)),
+             "energies (compiled)": lambda: m.problem._nb.energies(a.q, a.v, a.t, m.problem),
+             "_kinetic_energy_rest": lambda: m._kinetic_energy_rest(st, 0.0),
+             "hub frame": lambda: rigid_hub._hub_frame_kernel(qh, c.hub_height),
+             "length(t)": lambda: m.length(a.t)}
+    print(f"BoomStructure.outputs at t = {a.t:.2f} s, hot (best of 5 x 3000) [us]:")
+    for name, fn in parts.items():
+        try:
+            print(f"  {name:24s} {min(timeit.repeat(fn, number=3000, repeat=5)) / 3000 * 1e6:7.1f}")
+        except Exception as exc:         # the kernel's internals moved: say so, measure the rest
+            print(f"  {name:24s} n/a ({type(exc).__name__}: {exc})")
+
+
 # --------------------------------------------------------------------------------------------------
 # The parent: children, alternating, and the table
 # --------------------------------------------------------------------------------------------------
@@ -330,10 +362,18 @@ def main(argv=None) -> int:
     ap.add_argument("--plain", action="store_true",
                     help="children are plain `python -m orchestrator run` (no timing wrappers): process wall, CPU "
                          "and run.json's split only")
+    ap.add_argument("--new-first", action="store_true", help="alternate new, old, new, old, ... (order effects)")
+    ap.add_argument("--kernel-outputs", action="store_true",
+                    help="only: what the structural kernel's outputs() spends its time on, in this process")
     args = ap.parse_args(argv)
     if args.child:
         child(args)
+    if args.kernel_outputs:
+        kernel_outputs_split()
+        return 0
     trees = [("old", Path(args.compare).resolve()), ("new", ROOT)] if args.compare else [("new", ROOT)]
+    if args.new_first:
+        trees.reverse()
     with tempfile.TemporaryDirectory() as tmp:
         for label, tree in trees:          # warm-up: builds or loads the FMUs, fills the JIT cache
             run_child(tree, args, Path(tmp) / f"warm-{label}")
@@ -361,6 +401,8 @@ def main(argv=None) -> int:
                 "FMI get/set", "master", "overhead per step (all but advance)"]
         for i in range(args.pairs):
             o, n = split(runs[2 * i][1]), split(runs[2 * i + 1][1])
+            if args.new_first:
+                o, n = n, o
             print(f"pair {i + 1}: " + "; ".join(f"{k.strip()} {o[k] / n[k]:.2f}" if n[k] > 0 else f"{k.strip()} -"
                                               for k in keys))
     return 0
