@@ -28,11 +28,13 @@ encloses the timed call (the master, or the host's do_step around the FMU's).  P
   of which the FMUs' Python ``get_*``/``set_real``;
 - ``master`` = the loop minus the above (coupling arithmetic, run record, CSV rows), of which CSV rows.
 
-Fixed costs: ``interpreter`` (``python -c pass``, measured separately), ``imports`` (the child's import of
-the CLI and master modules), ``setup`` (run.json: FMU lookup, modelDescription, instantiation, start values,
-initialisation, opening the files; split by wrapping ``master._prepare``, ``Participant.instantiate`` and
-fmpy's ``exitInitializationMode``), ``exit`` (the child's ``main`` returning to the process exit, as seen by
-the parent: atexit hooks, interpreter shutdown).
+Fixed costs: ``interpreter`` (``python -c pass``, measured separately), ``start + imports`` (spawn to the
+child's import of the CLI and master modules done; includes this script's own few standard-library imports),
+``setup`` (run.json, wall: FMU lookup, modelDescription, instantiation, start values, initialisation, opening
+the files; split by wrapping ``master._prepare``, ``Participant.instantiate`` and fmpy's
+``exitInitializationMode``), ``exit`` (from the child's ``main`` returning, i.e. its first atexit handler, to
+the process end as the parent sees it: the other atexit handlers and the interpreter's teardown, or
+``cli.entry``'s ``os._exit``), and ``process wall - run.json total`` (all of the process outside ``master.run``).
 
 Usage (BOOMSIM_CACHE and BOOMSIM_JIT_CACHE as for any run)::
 
