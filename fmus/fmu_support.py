@@ -377,9 +377,9 @@ class BoomFmuBase(Fmi2Slave):
         Finite is tested on the sum: a NaN or an infinity makes it non-finite, and so does an overflow of
         finite values (then the per-variable path accepts them one by one)."""
         plan = self._batch_plan("in", vrs)
-        if plan is not None and self._fmi_state != TERMINATED and len(values) == len(plan):
+        if plan is not None and self._fmi_state != TERMINATED:
             try:
-                if math.isfinite(sum(values)):
+                if len(values) == len(plan) and math.isfinite(sum(values)):
                     self._in_flat[plan] = values     # all or nothing: numpy converts before it writes
                     self._touched_flat[plan] = True
                     return
