@@ -86,9 +86,10 @@ def _stable_copy(sources: list[Path], digest: str) -> Path | None:
 
 
 def _has_index(package: Path, members) -> bool:
-    """True if numba has cached every member of this copy (its ``__pycache__`` holds ``.nbi`` index files)."""
+    """True if numba has cached anything of this copy (its ``__pycache__`` holds ``.nbi`` index files): a copy is
+    new with its source version, and its first load compiles what the members' ``warm_up`` calls."""
     cache = package / "__pycache__"
-    return cache.is_dir() and all(any(cache.glob(f"{m}.*.nbi")) for m in members)
+    return cache.is_dir() and any(any(cache.glob(f"{m}.*.nbi")) for m in members)
 
 
 def load(name: str, announce=None, expected_seconds: float | None = None, label: str | None = None,

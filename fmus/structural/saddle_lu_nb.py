@@ -480,41 +480,6 @@ def local_error(acc_new, acc_old, coef, scale):
 
 
 def warm_up():
-    """Call every kernel once on a 3 + 1 saddle system with the argument types production passes."""
-    i64 = np.int64
-    # [[2, 0, 0, 1], [0, 3, 0, 0], [0, 0, 4, 0], [1, 0, 0, 0]] in the order (3, 0, 1, 2)
-    rows = np.array([0, 1, 2, 0, 3], dtype=i64)
-    cols = np.array([0, 1, 2, 3, 0], dtype=i64)
-    values = np.array([2.0, 3.0, 4.0, 1.0, 1.0])
-    order = np.array([3, 0, 1, 2], dtype=i64)
-    inv = np.empty(4, dtype=i64)
-    inv[order] = np.arange(4)
-    pr, pc = inv[rows], inv[cols]
-    kl = int(max(0, (pr - pc).max()))
-    ku = int(max(0, (pc - pr).max()))
-    ld = 2 * kl + ku + 1
-    pos_lu = (kl + ku + pr - pc) + pc * ld
-    csr_index = np.argsort(pr * 4 + pc, kind="stable")
-    indptr = np.searchsorted(pr[csr_index], np.arange(5))
-    lay = pack_layout(3, 1, kl, ku, rows, cols, pos_lu, pr, csr_index, pc[csr_index], indptr, order, [4], [0], [0])
-    diag_S = np.array([2.0, 3.0, 4.0])
-    lu, piv, d, fl, floor_unit, info = factor(values, diag_S, lay, True, 1e-15, 1.0, 1e-11)
-    tri = np.array([[0, 1, 2]], dtype=i64)
-    rot = np.eye(3)
-    b = np.array([1.0, 2.0, 3.0, 4.0])
-    x = np.empty(4)
-    for flags in (0, CHECK, CHECK | TURN | WEIGHTED):
-        solve(lu, piv, lay, fl, b, x, tri, rot, np.ones(3), flags)
-    W = np.ones((W_ROWS, 3))
-    c = np.array([0.1, 0.1, 0.1, 0.3, 0.6, 0.2, 0.4, 0.003, 333.0, 0.06, 1.3])
-    q = np.ones(3)
-    for hist in (False, True):
-        start(W, q, q, q, q, q, q, c, hist)
-    iterate(W, 1.0, 1.0, 1.0)
-    R = np.empty(4)
-    residual(q, q, q, np.ones(1), floor_unit, R, 1.0, 1e-8, 1.0)
-    residual(q, q, q, np.ones(1), np.zeros(0), R, 1.0, 1e-8, 1.0)
-    update(W, np.ones(1), b, 1.0, 1.0, 1.0, 1.0)
-    finish(W, q)
-    local_error(q, q, 0.1, np.ones(3))
-    local_error(q, q, 0.1, np.zeros(0))
+    """Nothing to compile at load: production calls these kernels only from inside step_nb's compiled advance,
+    which compiles them with it; the per-call path (the integrator's Python loop, the reference for tests and
+    the fallback) compiles each at its first call and caches it on disk."""
