@@ -281,6 +281,19 @@ def _solve(model, cache, cst, R, dx, turn, rot, scale, weighted):
 
 
 @njit(cache=True)
+def _fresh_solve(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t, h, l, inertia, R, dx, rot, scale, weighted):
+    """A new iteration matrix at the iterate (``_build``) and the solve with it: (reason, value, dnorm) with
+    reason R_NONE, or R_SINGULAR (value: the zero pivot's index) or R_ILLCONDITIONED (value: the backward error)."""
+    pivot = _build(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t, h, l, inertia)
+    if pivot > 0:
+        return R_SINGULAR, float(pivot - 1), 0.0
+    status, dnorm, err = _solve(model, cache, cst, R, dx, False, rot, scale, weighted)
+    if status == 2:
+        return R_ILLCONDITIONED, err, dnorm
+    return R_NONE, 0.0, dnorm
+
+
+@njit(cache=True)
 def _remaining(theta, dnorm, target, res_ratio, res, k, max_iterations):
     """GeneralizedAlpha._remaining: further iterations predicted at linear contraction."""
     if theta >= 1.0:
@@ -391,39 +404,33 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
             info[6] = phi_norm
             break
         if not have:
-            pivot = _build(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t1, h, l, inertia)
-            if pivot > 0:
-                reason = R_SINGULAR
-                value = pivot - 1
+            reason, value, dnorm = _fresh_solve(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t1, h, l, inertia,
+                                                R, dx, rot, weighted_scale, weighted)
+            if reason != R_NONE:
                 break
             have = True
             built_at = k
             turn = False
             builds += 1
-        status, dnorm, err = _solve(model, cache, cst, R, dx, turn, rot, weighted_scale, weighted)
-        if status == 2:
-            reason = R_ILLCONDITIONED
-            value = err
-            break
+        else:
+            status, dnorm, err = _solve(model, cache, cst, R, dx, turn, rot, weighted_scale, weighted)
+            if status == 2:
+                reason = R_ILLCONDITIONED
+                value = err
+                break
         if has_dq_prev:
             th = dnorm / dq_prev_n if dq_prev_n > 0.0 else 0.0
             small = dnorm <= tol_q
             if built_at != k and _remaining(np.nan if small else th, dnorm, tol_q, res_ratio, residual_norm, k,
                                             maxit) > ip[I_REFRESH]:
                 # the reused matrix contracts too slowly: re-evaluate at the current iterate and redo the solve
-                pivot = _build(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t1, h, l, inertia)
-                if pivot > 0:
-                    reason = R_SINGULAR
-                    value = pivot - 1
+                reason, value, dnorm = _fresh_solve(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t1, h, l,
+                                                    inertia, R, dx, rot, weighted_scale, weighted)
+                if reason != R_NONE:
                     break
                 built_at = k
                 turn = False
                 builds += 1
-                status, dnorm, err = _solve(model, cache, cst, R, dx, False, rot, weighted_scale, weighted)
-                if status == 2:
-                    reason = R_ILLCONDITIONED
-                    value = err
-                    break
                 th = dnorm / dq_prev_n if dq_prev_n > 0.0 else 0.0
                 small = dnorm <= tol_q
             theta = th
