@@ -139,6 +139,15 @@ CASES_BY_NAME = [(c, o) for c, _, o in CASES]
 # Written by hand from the run of 2026-12-15 (2 shared cores); the tables above it are regenerated.
 FINDINGS = """## Findings (hand-written from the 2026-12-15 runs; the tables are regenerated, this text is not)
 
+**Since 2026-12-19 (issue 13) the default scene runs 15 elements at 1e-7 m**, chosen against the mesh- and
+tolerance-converged Fig. 7(b) reference of `docs/reference/` (80 elements, 1e-8 m): 2.2 % in the running
+amplitude and 2.8 % in the post-deployment mean of tip z, against 14.7 % and 3.2 % for the 10 elements and
+1e-6 m these tables call the default; the sweep and the choice are in `docs/reference/README.md`.  The tables
+here vary the settings about a 10-element reference, so they measure the time discretisation and the coupling,
+not the distance to the converged mesh; they and this text are of 2026-12-15 (the numpy kernels) and were not
+regenerated with the compiled ones, whose results agree with numpy's to round-off (tests/test_compiled_kernels.py,
+tests/test_compiled_advance.py) and whose wall times are ~2-3x lower (`docs/performance.md`).
+
 Tables regenerated 2026-12-15 04:42-04:49 UTC after the fourth speed-up round (`solver.force_tolerance` 1e-6,
 Newton increments weighted by the lever arms; `docs/performance.md`): every error is unchanged to the digits
 shown except the Newton-tolerance-level rows of Fig. 7(b) (time-step cap and coupling, now 0.9-1.5e-4 instead of
