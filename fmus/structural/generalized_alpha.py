@@ -28,7 +28,9 @@ the dynamic rows are multiplied by beta h^2 and the multiplier unknown is lam_ti
 stays O(1) as h -> 0 (unscaled, its condition number grows like h^-4).  The LU solvers (equilibration,
 banded or sparse LU, backward-error check) are in ``saddle_solvers.py``; on the banded fast path with numba
 the LU and the Newton loop's vector arithmetic are compiled (``saddle_lu_nb.py``, ``_step_compiled``), the
-numpy code (``_step_numpy``) being the reference and the fallback.
+numpy code (``_step_numpy``) being the reference and the fallback.  For the boom, production runs this class's
+``advance`` loop, decision for decision, as one compiled call per communication step (``step_nb.py`` through
+``compiled_advance.py``); the class is that port's reference (tests/test_compiled_advance.py).
 
 Newton starts from the quadratic through the last three positions (``_predict``): extrapolating the
 boom's 1e9 m/s^2 gradient accelerations made Newton fail.  Modified Newton keeps the LU across iterations

@@ -7,8 +7,9 @@ Newton with the reused, turned LU and its refresh/divergence tests (``_NewtonMon
 ``_rotation``), the equilibrated banded LU with its backward-error check (saddle_lu_nb) and the residual and
 iteration matrix of Eq. 31 (beam_kernels_nb), the length programme (deployment.DeploymentProfile) and the
 prescribed spin and hub torque (rigid_hub).  The Python code is the reference: the kernels called here are the
-ones tests/test_compiled_kernels.py compares with numpy, and tests/test_compiled_advance.py compares this
-advance with ``GeneralizedAlpha.advance`` on both paths.  Why one call: from Python each compiled call costs
+ones tests/test_compiled_kernels.py compares with numpy, tests/test_compiled_advance.py compares this advance
+with ``GeneralizedAlpha.advance`` on the same kernels (equal step and iteration counts), and the 10 s section-4
+trajectory of tests/test_compiled_kernels.py compares it with the numpy path.  Why one call: from Python each compiled call costs
 ~3 us and each Newton iteration made a dozen, which with the Python around them was ~95 % of a sub-step.
 
 Loaded through jit_cache as a member of the structural kernel group (``from . import``: beam_kernels_nb and

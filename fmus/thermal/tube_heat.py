@@ -86,10 +86,13 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import lapack
 
-try:  # the structural jit_cache under this package's own module name (fmus/thermal/jit_cache.py is a symlink)
-    from fmus.thermal import jit_cache
-except Exception as _err:  # noqa: BLE001  (a checkout without symlinks: the numpy kernel, saying why)
-    jit_cache, _JIT_CACHE_ERROR = None, f"{type(_err).__name__}: {_err}"
+try:  # the structural jit_cache under this package's own module name (fmus/thermal/jit_cache.py: a symlink in the
+    from fmus.thermal import jit_cache   # repository, a copy of the source in the FMU, build_fmus.SHARED_SOURCES)
+except Exception as _err:  # noqa: BLE001
+    try:  # a repository checkout without symlinks (the link is then a text file): the one source itself
+        from fmus.structural import jit_cache
+    except Exception:  # noqa: BLE001  (no loader at all: the numpy kernel, saying why)
+        jit_cache, _JIT_CACHE_ERROR = None, f"{type(_err).__name__}: {_err}"
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W/(m2 K4)
 
