@@ -27,21 +27,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from fmus.structural.deployment import DeploymentProfile                  # noqa: E402
 from fmus.thermal.tube_heat import ThermalConfig, ThermalInputs, TubeHeat  # noqa: E402
 
 H = 0.04
-
-
-def fig5_length(t):
-    """(L, dL/dt) of the headline deployment (Fig. 5)."""
-    if t < 2.0:
-        return 0.1 + 0.05 * t * t, 0.1 * t
-    if t < 37.0:
-        return 0.3 + 0.2 * (t - 2.0), 0.2
-    if t < 39.0:
-        s = t - 37.0
-        return 7.3 + 0.2 * s - 0.05 * s * s, 0.2 - 0.1 * s
-    return 7.5, 0.0
+FIG5 = DeploymentProfile(0.1, speed=0.2, final_length=7.5, acceleration=0.1)   # the headline deployment (Fig. 5)
 
 
 def headline_inputs(steps, n):
@@ -52,7 +42,7 @@ def headline_inputs(steps, n):
         slope = 2e-3 * math.sin(4.4 * t) * x * (2.0 - x) + 1e-3 * math.sin(410.0 * t) * math.exp(-t) * x
         rz = np.zeros((n + 1, 3))
         rz[:, 0], rz[:, 2] = -slope, 1.0
-        out.append(ThermalInputs(rz, *fig5_length(t)))
+        out.append(ThermalInputs(rz, *FIG5(t)[:2]))
     return out
 
 

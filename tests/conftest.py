@@ -1,5 +1,8 @@
 """Fixtures shared by the test modules that run FMUs through the orchestrator's cache."""
+import json
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -27,3 +30,19 @@ def private_cache(shared_cache, monkeypatch):
     ``pytestmark = pytest.mark.usefixtures("private_cache")``)."""
     monkeypatch.setenv("BOOMSIM_CACHE", str(shared_cache))
     return shared_cache
+
+
+def _run_python(script, env, cwd=None, timeout=900):
+    """``script`` in a fresh interpreter (``python -c``) with ``env``; asserts that it exited 0 (its stderr as the
+    message) and returns the JSON object its last line of stdout holds."""
+    done = subprocess.run([sys.executable, "-c", script], cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=timeout)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="session")
+def run_python():
+    """``run_python(script, env, cwd=None, timeout=900)``: a script in a fresh interpreter, its last stdout line as
+    JSON (for what only a new process shows: numba made unimportable, a first compile into an empty cache)."""
+    return _run_python

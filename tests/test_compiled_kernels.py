@@ -10,9 +10,7 @@ Newton iteration or a trajectory can see (the integrator's residual test is 1e-6
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -242,15 +240,13 @@ print(json.dumps({"compiled": model.problem.compiled, "message": model.kernel_st
 '''
 
 
-def test_fallback_without_numba_runs_numpy_and_says_why(tmp_path):
+def test_fallback_without_numba_runs_numpy_and_says_why(tmp_path, run_python):
     """With numba unimportable (sys.modules["numba"] = None in a fresh interpreter) the structure runs on the numpy
     kernels, its kernel_status says why, and the FMU logs exactly one warning saying so."""
     script = FALLBACK_SCRIPT.replace("REPO)", repr(str(REPO)) + ")")
     env = dict(os.environ, BOOMSIM_CACHE=str(tmp_path / "cache"))
     env.pop(jit_cache.DISABLE_VARIABLE, None)
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600)
-    assert done.returncode == 0, done.stderr
-    report = json.loads(done.stdout.strip().splitlines()[-1])
+    report = run_python(script, env, timeout=600)
     assert report["compiled"] is False
     assert "numba is not importable" in report["message"] and "numpy kernels are used" in report["message"]
     assert report["t"] == pytest.approx(0.05) and report["steps"] >= 1
@@ -259,7 +255,7 @@ def test_fallback_without_numba_runs_numpy_and_says_why(tmp_path):
     assert not (tmp_path / "cache" / "jit").exists()      # nothing was copied or compiled
 
 
-def test_first_load_announces_the_compile_once(tmp_path):
+def test_first_load_announces_the_compile_once(tmp_path, run_python):
     """An empty cache compiles, and says so first in one line naming the structural kernel and the expected
     time; the next process finds the cached copy and announces nothing (jit_cache's content-hashed copy)."""
     script = textwrap.dedent(f'''
@@ -275,12 +271,7 @@ def test_first_load_announces_the_compile_once(tmp_path):
     env = dict(os.environ, BOOMSIM_CACHE=str(tmp_path / "cache"))
     env.pop(jit_cache.DISABLE_VARIABLE, None)
     env.pop("BOOMSIM_JIT_CACHE", None)       # the session's shared compiled cache (conftest) would be warm
-    reports = []
-    for _ in range(2):
-        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900)
-        assert done.returncode == 0, done.stderr
-        reports.append(json.loads(done.stdout.strip().splitlines()[-1]))
-    first, second = reports
+    first, second = (run_python(script, env) for _ in range(2))
     assert first["module"] and first["compiled"]
     assert len(first["lines"]) == 1
     assert first["lines"][0].startswith("compiling the structural kernel, once per machine: ~")

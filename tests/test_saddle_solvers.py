@@ -6,10 +6,7 @@ The compiled LU is the same algorithm as LAPACK's unblocked banded LU (dgbtf2, w
 half-bandwidths below its block size), so the pivots must be LAPACK's and the solutions agree to round-off:
 1e-12 relative (norm-wise, max |x - x_ref| / max |x_ref|) is ~1e4 eps, far below any effect on a Newton
 iteration and far above the ~1e-14 the two differ by (a different summation order inside BLAS)."""
-import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -191,23 +188,19 @@ print(json.dumps({"kernels": model.integrator.kernels is not None, "tip": out}))
 """
 
 
-def _section4_tip(numba_on):
-    env = dict(os.environ, BOOMSIM_NUMBA="1" if numba_on else "0")
-    res = subprocess.run([sys.executable, "-c", _SECTION4_SCRIPT], cwd=ROOT, env=env, capture_output=True,
-                         text=True, timeout=900)
-    assert res.returncode == 0, res.stderr
-    return json.loads(res.stdout.strip().splitlines()[-1])
+def _section4_tip(run_python, numba_on):
+    return run_python(_SECTION4_SCRIPT, dict(os.environ, BOOMSIM_NUMBA="1" if numba_on else "0"), cwd=ROOT)
 
 
 @needs_numba
-def test_section4_trajectory_compiled_and_fallback_agree_to_1e_9_of_the_peak():
+def test_section4_trajectory_compiled_and_fallback_agree_to_1e_9_of_the_peak(run_python):
     """The 10 s section-4 run (free hub, 3 rpm, deploying from 0.1 m, no heat, 10 elements, adaptive 1e-6 m,
     h <= 0.01 s, output every 0.04 s) with the compiled kernels and with BOOMSIM_NUMBA=0 (every numba kernel
     off: the numpy fallback, which reports no kernels loaded): the tip deflection z agrees at every output to
     1e-9 of its peak (the issue's criterion; the two differ by LU round-off, which the Newton tolerance 1e-10
     relative and the adaptive step control then carry; measured 2.5e-11 of the 9.2 mm peak).  Two processes,
     ~15 s."""
-    on, off = _section4_tip(True), _section4_tip(False)
+    on, off = _section4_tip(run_python, True), _section4_tip(run_python, False)
     assert on["kernels"] and not off["kernels"]
     a, b = np.array(on["tip"]), np.array(off["tip"])
     peak = np.abs(b).max()

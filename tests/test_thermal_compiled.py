@@ -19,11 +19,9 @@ tests run in subprocesses either way.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import pickle
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -34,6 +32,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from fmus.structural.deployment import DeploymentProfile                     # noqa: E402
 from fmus.thermal import tube_heat as th                                     # noqa: E402
 from fmus.thermal.tube_heat import ThermalConfig, ThermalInputs, TubeHeat     # noqa: E402
 
@@ -41,6 +40,7 @@ REL_TOL = 1e-12
 STEP_PROPOSAL_RTOL = 1e-10      # next_step (module docstring)
 FIELDS = ("T0", "T1", "T2", "T0_dot", "T1_dot", "T2_dot", "S")
 H = 0.04                        # the headline communication step [s]
+FIG5 = DeploymentProfile(0.1, speed=0.2, final_length=7.5, acceleration=0.1)   # the headline deployment (Fig. 5)
 
 
 @pytest.fixture(scope="module")
@@ -93,18 +93,6 @@ def _same_outcome(a, b, sa, sb, t_end, inputs, where, **kw):
     return ra, rb
 
 
-def _fig5_length(t):
-    """The headline deployment (Fig. 5): 0.1 m/s2 for 2 s, 0.2 m/s, -0.1 m/s2 from 37 s, 7.5 m from 39 s."""
-    if t < 2.0:
-        return 0.1 + 0.05 * t * t, 0.1 * t
-    if t < 37.0:
-        return 0.3 + 0.2 * (t - 2.0), 0.2
-    if t < 39.0:
-        s = t - 37.0
-        return 7.3 + 0.2 * s - 0.05 * s * s, 0.2 - 0.1 * s
-    return 7.5, 0.0
-
-
 def _vibrating_rz(t, n):
     """Slopes like the structural FMU's: a bending mode at ~0.7 Hz and the decaying 65 Hz start ringing."""
     x = np.linspace(0.0, 1.0, n + 1)
@@ -141,7 +129,7 @@ def test_headline_trajectory_matches_numpy(kernel):
     lengths = set()
     for k in range(1125):
         t = k * H
-        L, Ld = _fig5_length(t)
+        L, Ld, _ = FIG5(t)
         lengths.add(Ld == 0.0)
         inputs = ThermalInputs(_vibrating_rz(t, 10), L, Ld)
         sa = a.advance(sa, t + H, inputs, max_attempts=100000)
@@ -243,9 +231,9 @@ def test_compiled_state_pickles_and_continues_exactly(kernel):
     model = TubeHeat(ThermalConfig(elements=10, incidence=math.radians(80.0)), compiled=True)
     s = model.initial_state()
     for k in range(30):
-        s = model.advance(s, (k + 1) * H, ThermalInputs(_vibrating_rz(k * H, 10), *_fig5_length(k * H)))
+        s = model.advance(s, (k + 1) * H, ThermalInputs(_vibrating_rz(k * H, 10), *FIG5(k * H)[:2]))
     copy = pickle.loads(pickle.dumps(s))
-    inputs = ThermalInputs(_vibrating_rz(1.2, 10), *_fig5_length(1.2))
+    inputs = ThermalInputs(_vibrating_rz(1.2, 10), *FIG5(1.2)[:2])
     x, y = model.advance(s, 1.2 + H, inputs), model.advance(copy, 1.2 + H, inputs)
     for f in FIELDS:
         assert np.array_equal(getattr(x, f), getattr(y, f)), f
@@ -282,7 +270,7 @@ print(json.dumps({"compiled": model.compiled, "message": model.kernel_status.mes
 
 
 @pytest.mark.parametrize("how", ["numba unimportable", "BOOMSIM_NUMBA=0"])
-def test_fallback_runs_numpy_and_the_fmu_warns_once(tmp_path, how):
+def test_fallback_runs_numpy_and_the_fmu_warns_once(tmp_path, how, run_python):
     """With numba unimportable (sys.modules["numba"] = None in a fresh interpreter) or BOOMSIM_NUMBA=0, TubeHeat runs
     the numpy code and says why, the thermal FMU logs exactly one warning saying so, and nothing is compiled."""
     block = how == "numba unimportable"
@@ -291,9 +279,7 @@ def test_fallback_runs_numpy_and_the_fmu_warns_once(tmp_path, how):
     env.pop("BOOMSIM_NUMBA", None)
     if not block:
         env["BOOMSIM_NUMBA"] = "0"
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600)
-    assert done.returncode == 0, done.stderr
-    report = json.loads(done.stdout.strip().splitlines()[-1])
+    report = run_python(script, env, timeout=600)
     assert report["compiled"] is False
     expected = "numba is not importable" if block else "BOOMSIM_NUMBA=0"
     assert expected in report["message"] and "numpy kernels are used" in report["message"]
@@ -306,7 +292,7 @@ def test_fallback_runs_numpy_and_the_fmu_warns_once(tmp_path, how):
     assert not (tmp_path / "jit" / "jit").exists()                         # nothing was copied or compiled
 
 
-def test_first_load_announces_the_compile_once(tmp_path):
+def test_first_load_announces_the_compile_once(tmp_path, run_python):
     """An empty cache compiles, and the thermal FMU says so first, in one log line naming the thermal kernel and the
     expected time; a second instance in the same process logs nothing about it, and the next process loads the
     cached copy (a content-hashed copy of fmus/thermal/tube_heat_nb.py) without announcing."""
@@ -333,12 +319,7 @@ def test_first_load_announces_the_compile_once(tmp_path):
     ''')
     env = dict(os.environ, BOOMSIM_CACHE=str(tmp_path / "cache"), BOOMSIM_JIT_CACHE=str(tmp_path / "jit"))
     env.pop("BOOMSIM_NUMBA", None)
-    reports = []
-    for _ in range(2):
-        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900)
-        assert done.returncode == 0, done.stderr
-        reports.append(json.loads(done.stdout.strip().splitlines()[-1]))
-    first, second = reports
+    first, second = (run_python(script, env) for _ in range(2))
     about = [[m for m in log if "thermal kernel" in m] for log in first["logs"]]
     assert len(about[0]) == 1 and about[1] == [], first["logs"]
     assert about[0][0].startswith("compiling the thermal kernel, once per machine: ~"), about

@@ -1,1 +1,0 @@
-../structural/jit_cache.py
