@@ -95,18 +95,17 @@ FMUS: dict[str, tuple[str, str]] = {
 }
 
 
-# modules with one source that more than one kernel package ships under its own package name (the repository has
-# a symlink, e.g. fmus/thermal/jit_cache.py -> ../structural/jit_cache.py): the source is copied, never the link,
-# so that an FMU built from a checkout without symlinks (git core.symlinks=false writes the link as a text file)
-# still ships the module
-SHARED_SOURCES = {"jit_cache.py": REPO / "fmus" / "structural" / "jit_cache.py"}
+# modules that a kernel package ships under its own package name but whose one source lives in another package
+# (two FMUs in one process must not share a module name): the thermal FMU gets the structural jit_cache as
+# fmus/thermal/jit_cache.py
+SHARED_SOURCES = {"thermal": [REPO / "fmus" / "structural" / "jit_cache.py"]}
 
 
 def kernel_files(subpackage: str) -> list[Path]:
-    """The kernel modules of ``fmus/<subpackage>`` that an FMU ships (wrapper scripts ``*_fmu.py`` excluded); a
-    shared module (``SHARED_SOURCES``) as its one source file."""
+    """The kernel modules of ``fmus/<subpackage>`` that an FMU ships (wrapper scripts ``*_fmu.py`` excluded), with
+    the shared modules of ``SHARED_SOURCES``."""
     folder = REPO / "fmus" / subpackage
-    files = (SHARED_SOURCES.get(p.name, p) for p in folder.glob("*.py") if not p.name.endswith("_fmu.py"))
+    files = [p for p in folder.glob("*.py") if not p.name.endswith("_fmu.py")] + SHARED_SOURCES.get(subpackage, [])
     return sorted(files, key=lambda f: f.name)
 
 

@@ -6,8 +6,8 @@ compiled again each time (seconds). ``load(name)`` therefore copies ``<folder>/<
 fmus/structural) to ``$BOOMSIM_CACHE/jit/<name>-<sha256[:16]>/boomsim_jit_<name>_<sha256[:16]>/`` (default
 ``~/.cache/boomsim``; ``$BOOMSIM_JIT_CACHE`` overrides) and imports it from there as a module of that package:
 one compile per machine and source version, then a warm import.  The thermal kernel package uses this file
-through the symlink ``fmus/thermal/jit_cache.py`` (shipped as a copy in the thermal FMUs): a module name of its
-own in each FMU, ``folder=`` its own package folder.
+too, with ``folder=`` its own package folder; the thermal FMUs ship it as ``fmus/thermal/jit_cache.py``
+(``build_fmus.SHARED_SOURCES``), a module name of its own in each FMU.
 
 Modules that call each other's kernels are loaded as one *group*: ``load(name, group=(...))`` copies every member
 into one package folder ``boomsim_jit_<first>_<hash>/`` (the hash over all members, so that a change in a callee,

@@ -86,12 +86,12 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import lapack
 
-try:  # the structural jit_cache under this package's own module name (fmus/thermal/jit_cache.py: a symlink in the
-    from fmus.thermal import jit_cache   # repository, a copy of the source in the FMU, build_fmus.SHARED_SOURCES)
-except Exception as _err:  # noqa: BLE001
-    try:  # a repository checkout without symlinks (the link is then a text file): the one source itself
+try:  # the structural jit_cache: in an FMU shipped as this package's own module (build_fmus.SHARED_SOURCES), so
+    from fmus.thermal import jit_cache   # that two FMUs in one process do not share it; in the repository the source
+except ImportError:
+    try:
         from fmus.structural import jit_cache
-    except Exception:  # noqa: BLE001  (no loader at all: the numpy kernel, saying why)
+    except Exception as _err:  # noqa: BLE001  (no loader at all: the numpy kernel, saying why)
         jit_cache, _JIT_CACHE_ERROR = None, f"{type(_err).__name__}: {_err}"
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W/(m2 K4)
