@@ -54,6 +54,9 @@ T_SIZE = 6
  ST_R_VALUE, ST_ERR) = range(20)
 ST_SIZE = 20
 OK, NEWTON_FAILED, ERROR_FAILED, BUDGET = 0, 1, 2, 3                        # ST_STATUS
+# one step attempt's outcome (_attempt's info)
+N_ITERATIONS, N_REASON, N_INCREMENT, N_RESIDUAL, N_PHI, N_THETA, N_VALUE, N_BUILDS = range(8)
+N_SIZE = 8
 R_NONE, R_EXHAUSTED, R_NONFINITE, R_DIVERGES, R_SINGULAR, R_ILLCONDITIONED = range(6)   # ST_REASON
 
 # StepController and GeneralizedAlpha constants (the same values; compiled_advance checks they agree)
@@ -312,8 +315,8 @@ def _remaining(theta, dnorm, target, res_ratio, res, k, max_iterations):
 @njit(cache=True)
 def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale, weighted, Y, lam, info):
     """One step sv[S_T] -> t1 (GeneralizedAlpha._step_to + _step_compiled + _finish): the new state into Y and
-    lam; info = [iterations, converged, reason, k, increment, residual, |Phi|, contraction, value,
-    factorizations].  Returns True if Newton converged."""
+    lam; info[N_*]: its Newton iterations, the failure's reason and figures, the matrices built.  Returns True if
+    Newton converged."""
     nc = ip[I_NC]
     am, af, beta, gamma = fp[F_AM], fp[F_AF], fp[F_BETA], fp[F_GAMMA]
     t0 = sv[S_T]
@@ -375,8 +378,6 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
     res_ratio = np.nan
     inc = np.inf
     residual_norm = np.inf
-    F_last = -1.0
-    r_norm = 0.0
     converged = False
     reason = R_NONE
     value = 0.0
@@ -387,7 +388,7 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
     k = 0
     for k in range(maxit + 1):
         _residual_parts(ip, fp, model, inputs, tb, q, v, a, lam, t1, l, inertia, f, Phi, cf, Ma, work)
-        phi_norm, F, res, r_norm = lu.residual(Ma, f, cf, Phi, floor_unit if have else none, R, s,
+        phi_norm, F, res, _ = lu.residual(Ma, f, cf, Phi, floor_unit if have else none, R, s,
                                                fp[F_FORCE_TOL], qscale)
         if have:
             if not (F < np.inf and phi_norm < np.inf):
@@ -395,14 +396,13 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
                 break
             res_ratio = res / residual_norm if 0.0 < residual_norm < np.inf else np.nan
             residual_norm = res
-            F_last = F
-            info[6] = phi_norm
+            info[N_PHI] = phi_norm
             if k > 0 and inc <= tol and res <= 1.0 and phi_norm <= tol_q:
                 converged = True
                 break
         if k == maxit:
             reason = R_EXHAUSTED
-            info[6] = phi_norm
+            info[N_PHI] = phi_norm
             break
         if not have:
             reason, value, dnorm = _fresh_solve(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t1, h, l, inertia,
@@ -449,16 +449,13 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
         dq_prev_n = dnorm
         has_dq_prev = True
         lu.update(W, lam, dx, inv_s, inv_bh2, hg, a_coef)
-    info[0] = k
-    info[1] = 1.0 if converged else 0.0
-    info[2] = reason
-    info[3] = k
-    info[4] = inc
-    info[5] = residual_norm
-    info[7] = theta
-    info[8] = value
-    info[9] = builds
-    info[10] = r_norm / F_last if F_last > 0.0 else (0.0 if F_last == 0.0 else np.inf)
+    info[N_ITERATIONS] = k
+    info[N_REASON] = reason
+    info[N_INCREMENT] = inc
+    info[N_RESIDUAL] = residual_norm
+    info[N_THETA] = theta
+    info[N_VALUE] = value
+    info[N_BUILDS] = builds
     if not converged:
         cst[C_VALID] = 0.0                      # _finish: a failed step drops the matrix
         return False
@@ -502,7 +499,7 @@ def advance(ip, fp, model, inputs, tb, cache, cst, X, lam_x, jerk, sv, t_end, h,
     Y = np.empty_like(X)
     lam_y = np.empty(m)
     scale = np.ones(nc)
-    info = np.zeros(11)
+    info = np.zeros(N_SIZE)
     for i in range(ST_SIZE):
         stats[i] = 0.0
     stats[ST_MIN_STEP] = np.inf
@@ -534,17 +531,17 @@ def advance(ip, fp, model, inputs, tb, cache, cst, X, lam_x, jerk, sv, t_end, h,
             _error_scale(ip, fp, model, t_next, scale)
         ok = _attempt(ip, fp, model, inputs, tb, cache, cst, Xc, lam_c, jerk, svc, t_next, scale, adaptive, Y,
                       lam_y, info)
-        stats[ST_FACTORIZATIONS] += info[9]
+        stats[ST_FACTORIZATIONS] += info[N_BUILDS]
         if not ok:
             stats[ST_REJECTED] += 1
-            stats[ST_ITERATIONS] += info[0]
-            stats[ST_REASON] = info[2]
-            stats[ST_R_K] = info[3]
-            stats[ST_R_INC] = info[4]
-            stats[ST_R_RES] = info[5]
-            stats[ST_R_PHI] = info[6]
-            stats[ST_R_THETA] = info[7]
-            stats[ST_R_VALUE] = info[8]
+            stats[ST_ITERATIONS] += info[N_ITERATIONS]
+            stats[ST_REASON] = info[N_REASON]
+            stats[ST_R_K] = info[N_ITERATIONS]
+            stats[ST_R_INC] = info[N_INCREMENT]
+            stats[ST_R_RES] = info[N_RESIDUAL]
+            stats[ST_R_PHI] = info[N_PHI]
+            stats[ST_R_THETA] = info[N_THETA]
+            stats[ST_R_VALUE] = info[N_VALUE]
             if 0.5 * h_try < h_min * (1.0 - SLACK):
                 status = NEWTON_FAILED
                 stats[ST_FAIL_T] = t
@@ -564,7 +561,7 @@ def advance(ip, fp, model, inputs, tb, cache, cst, X, lam_x, jerk, sv, t_end, h,
             if err > 1.0:
                 stats[ST_REJECTED] += 1
                 stats[ST_ERROR_REJECTED] += 1
-                stats[ST_ITERATIONS] += info[0]
+                stats[ST_ITERATIONS] += info[N_ITERATIONS]
                 fac = SAFETY * err ** ERROR_EXPONENT if err > 0.0 else GROW_MAX
                 h_new = h_try * max(SHRINK_MIN, min(fac, SHRINK_MAX))
                 if h_new < h_min * (1.0 - SLACK):
@@ -598,8 +595,8 @@ def advance(ip, fp, model, inputs, tb, cache, cst, X, lam_x, jerk, sv, t_end, h,
         Xc, Y = Y, Xc
         lam_c, lam_y = lam_y, lam_c
         stats[ST_STEPS] += 1
-        stats[ST_ITERATIONS] += info[0]
-        stats[ST_MAX_PHI] = max(stats[ST_MAX_PHI], info[6])
+        stats[ST_ITERATIONS] += info[N_ITERATIONS]
+        stats[ST_MAX_PHI] = max(stats[ST_MAX_PHI], info[N_PHI])
         stats[ST_MIN_STEP] = min(stats[ST_MIN_STEP], h_try)
         stats[ST_MAX_STEP] = max(stats[ST_MAX_STEP], h_try)
     stats[ST_STATUS] = status
