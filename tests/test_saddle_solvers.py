@@ -55,7 +55,7 @@ def test_compiled_banded_lu_matches_lapack_on_the_boom_saddle_matrices():
         fac = ss._BandedFactorization(layout, values, diag_S, True, KN)
         assert np.array_equal(fac.d, ref.d)
         assert fac.fl[0] == ref.normA
-        assert np.array_equal(fac.piv, ref.piv)
+        assert np.array_equal(fac.piv[:fac.piv.size // 2], ref.piv)
         # LAPACK's (ldab, N) Fortran array is the compiled (N, ldab) C array
         assert _rel(fac.lu, ref.lu.T) <= 1e-12
         for _ in range(3):
@@ -100,9 +100,9 @@ def test_compiled_lu_pivots_like_lapack_on_random_banded_matrices(N, kl, ku):
     diag = np.zeros(N)
     ref = ss._BandedFactorization(layout, values, diag, equilibrate=False)
     fac = ss._BandedFactorization(layout, values, diag, equilibrate=False, kernels=KN)
-    assert np.array_equal(fac.piv, ref.piv)
+    assert np.array_equal(fac.piv[:fac.piv.size // 2], ref.piv)
     if kl > 0 and ku > 0:
-        assert np.any(fac.piv != np.arange(N))           # pivoting happened
+        assert np.any(fac.piv[:N] != np.arange(N))           # pivoting happened
     A = np.zeros((N, N))
     A[layout.rows, layout.cols] = values
     assert np.linalg.cond(A) < 1e8
@@ -110,6 +110,58 @@ def test_compiled_lu_pivots_like_lapack_on_random_banded_matrices(N, kl, ku):
     x = fac.solve(b)
     assert _rel(x, ref.solve(b)) <= 1e-12
     assert _rel(x, np.linalg.solve(A, b)) <= 1e-12
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_lu_skips_only_zeros_on_a_block_tridiagonal_saddle_pattern(seed):
+    """The compiled LU stops each column's elimination at the band's profile (saddle_lu_nb._gbtf2:
+    multipliers to the last row that can hold an entry, the update to the pivot row's last entry).  On a
+    block-tridiagonal pattern (blocks of 4, the band's half-widths 7 about half zeros) with constraint rows
+    whose zero diagonals force interchanges across blocks, the skipped work must be exactly the zeros: the
+    pivots are LAPACK's and the factors and solutions agree with LAPACK's dgbtrf/dgbtrs (scipy) and a dense
+    solve to 1e-12 relative (the module docstring's round-off margin)."""
+    rng = np.random.default_rng(seed)
+    nb, b, m = 8, 4, 3
+    n = nb * b
+    rows, cols = [], []
+    for I in range(nb):
+        for J in range(max(0, I - 1), min(nb, I + 2)):
+            for i in range(b):
+                for j in range(b):
+                    rows.append(I * b + i)
+                    cols.append(J * b + j)
+    for k in range(m):                      # constraint k couples to block k's coordinates, both ways
+        for j in range(b):
+            rows += [n + k, k * b + j]
+            cols += [k * b + j, n + k]
+    rows, cols = np.array(rows), np.array(cols)
+    values = rng.normal(size=rows.size)
+    values[rows == cols] *= 1e-2            # small diagonals: partial pivoting swaps rows
+    # the constraints next to the coordinates they couple (a banded order, as the boom's layout has)
+    order = np.concatenate([np.r_[np.arange(k * b, (k + 1) * b), n + k] for k in range(m)] +
+                           [np.arange(m * b, n)])
+    N = n + m
+    for k in range(m):                      # the constraint rows' zero diagonals are in the pattern
+        rows, cols, values = np.r_[rows, n + k], np.r_[cols, n + k], np.r_[values, 0.0]
+    layout = ss.SaddleLayout(rows, cols, n, m, order=order)
+    packed = layout.packed(KN)
+    last_row, row_last = KN._profile(packed)
+    assert np.any(last_row - np.arange(N) < layout.kl) and np.any(row_last - np.arange(N) < layout.ku)
+    diag = np.zeros(n)
+    ref = ss._BandedFactorization(layout, values, diag, equilibrate=False)
+    fac = ss._BandedFactorization(layout, values, diag, equilibrate=False, kernels=KN)
+    assert np.array_equal(fac.piv[:N], ref.piv)
+    assert np.any(fac.piv[:N] != np.arange(N))       # pivoting happened
+    assert _rel(fac.lu, ref.lu.T) <= 1e-12
+    A = np.zeros((N, N))
+    A[layout.rows, layout.cols] = values
+    assert np.linalg.cond(A) < 1e8
+    for _ in range(3):
+        rhs = rng.normal(size=N)
+        x = fac.solve(rhs)
+        assert _rel(x, ref.solve(rhs)) <= 1e-12
+        assert _rel(x, np.linalg.solve(A, rhs)) <= 1e-12
 
 
 @pytest.mark.parametrize("compiled", [False, True])

@@ -95,7 +95,7 @@ class CompiledAdvance:
         self.time_buffers = (np.zeros_like(nb.Kg), np.zeros_like(nb.K0), np.zeros((8, 8)), np.zeros_like(nb.T8),
                              np.zeros((8, 8)), np.zeros_like(nb.A), np.zeros(k.T_SIZE))
         N = nc + m
-        self.cache = (np.zeros((N, 2 * lay.kl + lay.ku + 1)), np.zeros(N, dtype=np.int64), np.ones(N),
+        self.cache = (np.zeros((N, 2 * lay.kl + lay.ku + 1)), np.zeros(2 * N, dtype=np.int64), np.ones(N),
                       np.zeros(2 + N + len(lay.rows)), np.zeros(nc), np.eye(3))
         self.cst = np.zeros(k.C_SIZE)
         self._no_jerk = np.zeros(nc)

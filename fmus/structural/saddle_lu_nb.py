@@ -71,20 +71,42 @@ def _parts(lay):
 
 
 def pack_layout(n, m, kl, ku, rows, cols, pos_lu, prow, csr_index, indices, indptr, order, g_index, g_rows, g_cols):
-    """The layout's index arrays as one int64 array (plain numpy; called once per layout)."""
+    """The layout's index arrays as one int64 array (plain numpy; called once per layout), followed by the band's
+    profile (``_profile``): per column j the last row whose first entry is in a column <= j, per row its last
+    entry's column, both in the banded order (diagonal included)."""
     header = np.zeros(HEADER, dtype=np.int64)
     header[[H_N, H_M, H_KL, H_KU, H_NNZ, H_NG]] = n, m, kl, ku, len(rows), len(g_index)
+    N = n + m
+    ld = 2 * kl + ku + 1
+    pr = np.asarray(prow, dtype=np.int64).ravel()
+    pc = np.asarray(pos_lu, dtype=np.int64).ravel() // ld       # pos_lu = (kl + ku + pr - pc) + pc ld
+    diag = np.arange(N, dtype=np.int64)
+    first = diag.copy()
+    np.minimum.at(first, pr, pc)
+    row_last = diag.copy()
+    np.maximum.at(row_last, pr, pc)
+    last_row = diag.copy()
+    np.maximum.at(last_row, first, diag)
+    last_row = np.maximum.accumulate(last_row) if N else last_row
     return np.concatenate([header] + [np.asarray(a, dtype=np.int64).ravel() for a in
                                       (rows, cols, pos_lu, prow, csr_index, indices, indptr, order, g_index,
-                                       g_rows, g_cols)])
+                                       g_rows, g_cols, last_row, row_last)])
+
+
+@njit(cache=True)
+def _profile(lay):
+    """(last_row, row_last) of pack_layout: views at the end of the packed layout."""
+    N = lay[H_N] + lay[H_M]
+    end = lay.size
+    return lay[end - 2 * N:end - N], lay[end - N:end]
 
 
 @njit(cache=True)
 def factor(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol):
     """Equilibrate, scatter into the band and LU-factor [[S, G^T], [G, 0]] given as ``values`` on ``lay``.
 
-    Returns (lu, piv, d, fl, floor_unit, info): the factors in band storage, the pivot rows (0-based,
-    LAPACK's ipiv - 1), the scaling d (n + m,) in the unknowns' numbering, fl = [normA, tol, dp (N) = d in the
+    Returns (lu, piv, d, fl, floor_unit, info): the factors in band storage, piv (2 N,): the pivot rows (0-based,
+    LAPACK's ipiv - 1) and the first row of U per column (``_gbtf2``), the scaling d (n + m,) in the unknowns' numbering, fl = [normA, tol, dp (N) = d in the
     banded order, the equilibrated values in the banded order's CSR order (nnz)] for ``solve``'s check, the
     residual floor per unit length ``floor_coef |diag_S diag_factor| + DIAG_FLOOR`` and LAPACK's info (> 0:
     U[info-1, info-1] is exactly zero).
@@ -93,7 +115,7 @@ def factor(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol):
     N = n + lay[H_M]
     ld = 2 * lay[H_KL] + lay[H_KU] + 1
     lu = np.empty((N, ld))
-    piv = np.empty(N, dtype=np.int64)
+    piv = np.empty(2 * N, dtype=np.int64)
     d = np.empty(N)
     fl = np.empty(2 + N + values.size)
     floor_unit = np.empty(n)
@@ -103,7 +125,7 @@ def factor(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol):
 
 @njit(cache=True)
 def factor_into(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol, lu, piv, d, fl, floor_unit):
-    """``factor`` into given arrays (lu (N, 2 kl + ku + 1), piv (N,), d (N,), fl (2 + N + nnz,), floor_unit (n,),
+    """``factor`` into given arrays (lu (N, 2 kl + ku + 1), piv (2 N,), d (N,), fl (2 + N + nnz,), floor_unit (n,),
     any content: overwritten); returns LAPACK's info.  The compiled step keeps one set across steps."""
     n = lay[H_N]
     m = lay[H_M]
@@ -157,27 +179,35 @@ def factor_into(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol, 
         fl[2 + N + k] = data[csr_index[k]]
     for i in range(n):
         floor_unit[i] = floor_coef * abs(diag_S[i] * diag_factor) + DIAG_FLOOR
-    return _gbtf2(lu, piv, N, kl, ku)
+    last_row, row_last = _profile(lay)
+    return _gbtf2(lu, piv, N, kl, ku, last_row, row_last.copy())
 
 
 @njit(cache=True)
-def _gbtf2(ab, piv, N, kl, ku):
+def _gbtf2(ab, piv, N, kl, ku, last_row, ext):
     """LAPACK dgbtf2 (0-based) on ab (N, 2 kl + ku + 1): A[i, j] at ab[j, kl + ku + i - j]; returns info.
+
+    The loops skip the band's structural zeros (the boom's matrix is block tridiagonal in 12 x 12 blocks, so a
+    band of half-widths 26 is about half zeros): column j's multipliers stop at ``last_row[j]`` (rows below
+    start right of j and no elimination moves a row's first entry left), and the rank-1 update at the pivot
+    row's last entry ``ext[j]`` (``ext``: each row's last entry, initially pattern's, then swapped with its row
+    and widened by each elimination that updates the row).  The skipped operations are on exact zeros, so
+    the factors and pivots are LAPACK's (tests/test_saddle_solvers.py).  piv (2 N,): [0, N) the pivot rows
+    (0-based, LAPACK's ipiv - 1), [N, 2 N) per column the first row of U with an entry in it (for ``_gbtrs``).
 
     The inner loops index the flat band with unsigned integers, which numba does not wrap around: LLVM then
     vectorises them (2-3x faster than indexing the 2-D array or its slices, the same operations in the same
-    order, so bit-identical results)."""
+    order)."""
     kv = ku + kl
     ld = ab.shape[1]
     f = ab.reshape(N * ld)
     info = 0
-    ju = 0
     for j in range(N):
         bj = j * ld
         if j + kv < N:                              # the fill-in rows of column j + kv start at zero
             for i in range(kl):
                 f[(j + kv) * ld + i] = 0.0
-        km = min(kl, N - 1 - j)
+        km = min(kl, N - 1 - j, last_row[j] - j)
         jp = 0                                      # idamax: the first largest |entry| in the column
         best = abs(f[bj + kv])
         for i in range(1, km + 1):
@@ -187,14 +217,18 @@ def _gbtf2(ab, piv, N, kl, ku):
                 jp = i
         piv[j] = jp + j
         if f[bj + kv + jp] != 0.0:
-            ju = max(ju, min(j + ku + jp, N - 1))
-            if jp != 0:                             # interchange rows j and j + jp over columns j..ju
+            if jp != 0:                             # interchange rows j and j + jp over their entries
+                ju = max(ext[j], ext[j + jp])
                 for c in range(j, ju + 1):
                     r0 = c * ld + kv + j - c
                     t = f[r0 + jp]
                     f[r0 + jp] = f[r0]
                     f[r0] = t
+                e = ext[j]
+                ext[j] = ext[j + jp]
+                ext[j + jp] = e
             if km > 0:
+                ju = ext[j]
                 rp = 1.0 / f[bj + kv]
                 um = uint64(bj + kv + 1)            # the multipliers l_{j+1..j+km, j}
                 for i in range(km):
@@ -208,21 +242,34 @@ def _gbtf2(ab, piv, N, kl, ku):
                         for i in range(km):
                             ui = uint64(i)
                             f[uc + ui] += f[um + ui] * t
+                for i in range(1, km + 1):          # an updated row reaches the pivot row's last entry
+                    if f[bj + kv + i] != 0.0 and ext[j + i] < ju:
+                        ext[j + i] = ju
         elif info == 0:
             info = j + 1
+    first = piv[N:2 * N]                            # per column the first row of U reaching it
+    for c in range(N):
+        first[c] = N
+    for i in range(N):
+        if i < first[ext[i]]:
+            first[ext[i]] = i
+    for c in range(N - 2, -1, -1):
+        if first[c + 1] < first[c]:
+            first[c] = first[c + 1]
     return info
 
 
 @njit(cache=True)
-def _gbtrs(ab, piv, kl, ku, x):
-    """LAPACK dgbtrs (no transpose, one right-hand side) in place on x (unsigned inner indices as _gbtf2)."""
+def _gbtrs(ab, piv, kl, ku, x, last_row):
+    """LAPACK dgbtrs (no transpose, one right-hand side) in place on x (unsigned inner indices as _gbtf2),
+    over the factors' non-zeros only (last_row and piv's second half, see _gbtf2)."""
     N = x.size
     kv = kl + ku
     ld = ab.shape[1]
     f = ab.reshape(N * ld)
     if kl > 0:
         for j in range(N - 1):
-            lm = min(kl, N - 1 - j)
+            lm = min(kl, N - 1 - j, last_row[j] - j)
             p = piv[j]
             if p != j:
                 t = x[p]
@@ -240,7 +287,7 @@ def _gbtrs(ab, piv, kl, ku, x):
         if x[j] != 0.0:
             x[j] = x[j] / f[j * ld + kv]
             t = x[j]
-            i0 = max(0, j - kv)
+            i0 = max(0, j - kv, piv[N + j])
             cnt = j - i0
             ux = uint64(i0)
             uf = uint64(j * ld + kv - cnt)
@@ -293,7 +340,8 @@ def solve(lu, piv, lay, fl, b, x, tri, rot, scale, flags):
     for i in range(N):
         be[i] = src[order[i]] * dp[i]
     y = be.copy()
-    _gbtrs(lu, piv, kl, ku, y)
+    last_row = _profile(lay)[0]
+    _gbtrs(lu, piv, kl, ku, y, last_row)
     status = 0
     err = 0.0
     if (flags & CHECK) != 0:
@@ -307,7 +355,7 @@ def solve(lu, piv, lay, fl, b, x, tri, rot, scale, flags):
             if attempt == 1 or not math.isfinite(err):
                 status = 2
                 break
-            _gbtrs(lu, piv, kl, ku, res)
+            _gbtrs(lu, piv, kl, ku, res, last_row)
             for i in range(N):
                 y[i] += res[i]
             status = 1

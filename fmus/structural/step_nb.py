@@ -707,7 +707,7 @@ def warm_up():
     inputs = (np.zeros((3, n, 8, 8)), np.zeros(3), np.zeros(3), np.zeros(1))
     tb = (np.zeros((28, 36)), np.zeros(36), np.zeros((8, 8)), np.zeros((3, n, 8, 8)), np.zeros((8, 8)),
           np.zeros((rows, 64)), np.zeros(T_SIZE))
-    cache = (np.zeros((N, 1)), np.zeros(N, dtype=i64), np.zeros(N), np.zeros(2 + 2 * N), np.zeros(nc), np.eye(3))
+    cache = (np.zeros((N, 1)), np.zeros(2 * N, dtype=i64), np.zeros(N), np.zeros(2 + 2 * N), np.zeros(nc), np.eye(3))
     q = np.zeros(nc)
     q[3:6] = 1.0
     outputs(ip, fp, model, inputs, tb, q, q, 0.0, np.zeros(O_SIZE))
