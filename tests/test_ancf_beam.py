@@ -35,6 +35,26 @@ def _rotate(q, R, t=np.zeros(3)):
 
 
 # ------------------------------------------------------------------------------------------ sections
+def test_a_wall_as_thick_as_the_diameter_is_the_solid_rod_everywhere():
+    """thickness = 2 radius is the largest wall orchestrator/scene.py and the thermal kernel accept (h <= 2R);
+    the structural section and config take it too (they refused h = 2R, so a scene the table admitted failed
+    in the FMU).  The section is then the solid disc of radius 2R: A = pi (2R)^2, I = pi (2R)^4 / 4 (closed
+    form), to the quadrature's rounding."""
+    from fmus.structural.structural_config import StructuralConfig
+    from fmus.thermal.tube_heat import ThermalConfig
+    R = 0.01
+    s = TubeSection(R, 2.0 * R)
+    assert np.sum(s.weights) == pytest.approx(np.pi * (2.0 * R) ** 2, rel=1e-13)
+    assert s.I_yy == pytest.approx(np.pi * (2.0 * R) ** 4 / 4.0, rel=1e-13)
+    assert np.sum(s.weights * s.z ** 2) == pytest.approx(np.pi * (2.0 * R) ** 4 / 4.0, rel=1e-13)
+    from fmus.structural.assembly import BoomStructure
+    state = BoomStructure(StructuralConfig(radius=R, thickness=2.0 * R, elements=2)).initial_state()
+    assert np.all(np.isfinite(state.alpha.q))
+    ThermalConfig(radius=R, thickness=2.0 * R)
+    with pytest.raises(ValueError, match="boom.thickness"):
+        TubeSection(R, 2.0 * R * (1.0 + 1e-12))
+
+
 def test_tube_quadrature_is_exact_for_the_needed_moments():
     """Annulus R_i = R - h/2, R_o = R + h/2: A = pi(R_o^2 - R_i^2), I = pi(R_o^4 - R_i^4)/4,
     int z^4 dA = (3 pi/4)(R_o^6 - R_i^6)/6, int z sin(phi) dA = pi (R_o^3 - R_i^3)/3 (polar

@@ -65,7 +65,8 @@ class TubeSection:
     radius : float
         Mid-wall radius R [m] (scene key ``boom.radius``).
     thickness : float
-        Wall thickness h [m] (``boom.thickness``), 0 < h < 2R.
+        Wall thickness h [m] (``boom.thickness``), 0 < h <= 2R (h = 2R: the solid rod of radius 2R, the
+        bound the scene and the thermal kernel take too).
     n_phi : int
         Number of uniformly spaced angles phi_j = 2 pi j / n_phi (>= 5; exact for the ANCF integrands).
     n_radial : int
@@ -91,8 +92,8 @@ class TubeSection:
     def __init__(self, radius, thickness, n_phi=8, n_radial=3):
         R = _positive(radius, "boom.radius")
         h = _positive(thickness, "boom.thickness")
-        if h >= 2.0 * R:
-            raise ValueError(f"boom.thickness must be < 2 * boom.radius = {2.0 * R} m, got {thickness!r}")
+        if h > 2.0 * R:
+            raise ValueError(f"boom.thickness must be <= 2 * boom.radius = {2.0 * R} m, got {thickness!r}")
         n_phi = _count(n_phi, "section.n_phi", MIN_PHI_POINTS)
         n_radial = _count(n_radial, "section.n_radial", MIN_GAUSS_POINTS)
         self.radius, self.thickness = R, h

@@ -115,8 +115,8 @@ class StructuralConfig:
             raise ValueError(f"solver.max_newton_iterations must be >= 1, got {self.max_newton_iterations!r}")
         if self.hub == "free" and not self.hub_radius > 0.0:
             raise ValueError(f"hub.radius must be > 0 m for a free hub (its inertia), got {self.hub_radius!r}")
-        if self.section == "tube" and self.thickness >= 2.0 * self.radius:
-            raise ValueError(f"boom.thickness={self.thickness} must be < 2*boom.radius={2 * self.radius}")
+        if self.section == "tube" and self.thickness > 2.0 * self.radius:
+            raise ValueError(f"boom.thickness={self.thickness} must be <= 2*boom.radius={2 * self.radius}")
         if self.deployment:
             positive("deployment.final_length", self.final_length)
             DeploymentProfile(self.initial_length, self.speed, self.final_length, self.acceleration)
