@@ -599,6 +599,26 @@ class BoomFmuBase(Fmi2Slave):
     def enter_initialization_mode(self):
         self._require_state("fmi2EnterInitializationMode", INSTANTIATED)
         self._fmi_state = INITIALIZATION_MODE
+        # say now what fmi2ExitInitializationMode will wait for: pythonfmu hands the host a message only when the
+        # call that logged it returns, so a compile announced by the call that compiles arrives after it
+        try:
+            lines = self._pending_compiles()
+        except Exception:                   # an announcement never fails the call
+            lines = []
+        for line in lines:
+            self._announce(line)
+
+    def _pending_compiles(self) -> list[str]:
+        """Hook: the lines announcing the kernel compiles that building the model will run (empty: none)."""
+        return []
+
+    def _announce(self, line: str) -> None:
+        """Log ``line`` (status ok) once per instance: a compile announced in fmi2EnterInitializationMode is not
+        announced again when it starts."""
+        announced = self.__dict__.setdefault("_announced", set())
+        if line not in announced:
+            announced.add(line)
+            self.log(line)
 
     @_fmi_entry
     def exit_initialization_mode(self):

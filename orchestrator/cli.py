@@ -216,6 +216,26 @@ class _Stop:
             raise KeyboardInterrupt
 
 
+class _notices:
+    """``with _notices():`` the FMUs' announcements of a wait (a first-ever kernel compile) go to stderr as they
+    arrive, one line each: "boomsim: compiling the structural kernel, once per machine: ~45 s"."""
+
+    def __enter__(self):
+        from . import fmi_host
+        self.host, self.previous = fmi_host, fmi_host.NOTICE
+        fmi_host.NOTICE = self.say
+        return self
+
+    @staticmethod
+    def say(text: str) -> None:
+        sys.stderr.write(f"{PROG}: {' '.join(text.split())}\n")
+        sys.stderr.flush()
+
+    def __exit__(self, *exc):
+        self.host.NOTICE = self.previous
+        return False
+
+
 def cmd_run(args) -> int:
     from . import master
     scene = _scene(args)
@@ -232,7 +252,8 @@ def cmd_run(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         try:
-            res = master.run(scene, out, progress=progress)
+            with _notices():
+                res = master.run(scene, out, progress=progress)
         finally:
             bar.done()
             for sig, h in previous.items():
@@ -402,7 +423,8 @@ def cmd_check(args) -> int:
     """``boomsim check``: 0 if every check holds, 1 otherwise (bad input raises InputError: exit 2)."""
     from .check import check_scene
     scene = _scene(args)
-    rep = check_scene(scene, steps=args.steps, report=lambda line: print(line, flush=True))
+    with _notices():
+        rep = check_scene(scene, steps=args.steps, report=lambda line: print(line, flush=True))
     print("check: " + ("passed" if rep.ok else "FAILED"))
     return 0 if rep.ok else 1
 

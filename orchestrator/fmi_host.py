@@ -298,11 +298,23 @@ _INSTANCE_IDS = itertools.count(1)
 _CALLBACKS = []
 
 
+#: Called with the text of every FMU log message that announces a wait the user should know about (a kernel
+#: compile, "compiling the structural kernel, once per machine: ~45 s"), as it arrives; None: nobody is told.
+#: The CLI sets it for the length of a command (``cli._notices``); the messages are kept in the FMU's log as any.
+NOTICE = None
+NOTICE_PATTERN = re.compile(r"^compiling the [\w -]+, once per machine\b")
+
+
 def _dispatch_log(_env, name, status, category, message):
     sink = _LOG_SINKS.get(name.decode("utf-8", "replace") if name else "")
     if sink is not None:
-        sink.append((int(status), category.decode("utf-8", "replace") if category else "",
-                     message.decode("utf-8", "replace") if message else ""))
+        text = message.decode("utf-8", "replace") if message else ""
+        sink.append((int(status), category.decode("utf-8", "replace") if category else "", text))
+        if NOTICE is not None and NOTICE_PATTERN.match(text):
+            try:
+                NOTICE(text)
+            except Exception:               # a C callback must not raise; a notice is never worth a failed run
+                pass
 
 
 def _callbacks():

@@ -114,13 +114,11 @@ def built_fmus(names, elements: int, root: Path | None = None) -> dict[str, Path
             tmp_dir = tempfile.TemporaryDirectory(prefix=".build-", dir=root)
         except OSError as exc:
             raise _cache_error(root, exc) from None
-        # the one wait a first run on a machine has: say what it is, on a terminal only (the build also compiles
-        # the numba kernels of the structural FMU into the user cache, once per machine and source version);
-        # piped stderr keeps the CLI's one-line-per-error promise
+        # a wait of a few seconds: say what it is, on a terminal only (the kernels' first-ever compile, the long
+        # wait, is announced by the FMUs themselves when they are initialised: cli._notices)
         if sys.stderr.isatty():
             print(f"boomsim: building {', '.join(missing)} for {elements} elements into {folder} (once per "
-                  f"source version; a first build on this machine also compiles the structural kernels: ~30-60 s)",
-                  file=sys.stderr, flush=True)
+                  f"source version)", file=sys.stderr, flush=True)
         with tmp_dir as tmp:
             try:
                 made = build.build_all(elements=int(elements), out_dir=Path(tmp), only=missing)

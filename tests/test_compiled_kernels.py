@@ -277,3 +277,43 @@ def test_first_load_announces_the_compile_once(tmp_path, run_python):
     assert first["lines"][0].startswith("compiling the structural kernel, once per machine: ~")
     assert second["module"] and not second["compiled"] and second["lines"] == []
     assert "loaded the compiled structural kernel" in second["message"]
+
+
+def test_cli_says_it_compiles_while_it_compiles(tmp_path, kernels, shared_cache, monkeypatch):
+    """`boomsim run` with a kernel not yet compiled on this machine prints one stderr line saying so,
+    "boomsim: compiling the thermal kernel, once per machine: ~N s", while the compile runs (read from the pipe
+    before numba has cached the kernel's entry point), and nothing else; the next run compiles nothing and prints
+    nothing.  To keep the test cheap only the thermal kernel (~10 s) is compiled: the fresh BOOMSIM_JIT_CACHE gets
+    a copy of the structural kernels the session has compiled already (numba's cache index holds the source's time
+    stamp and size, which the copy keeps, so the copy loads warm; asserted below by the absence of its line)."""
+    import shutil
+    import subprocess
+    fresh = tmp_path / "jit"
+    structural = jit_cache._package_path(*jit_cache._sources(jit_cache.STRUCTURAL_GROUP, jit_cache.HERE))
+    assert jit_cache._has_index(structural, jit_cache.STRUCTURAL_GROUP)      # the `kernels` fixture compiled it
+    shutil.copytree(structural.parent, fresh / "jit" / structural.parent.name)
+    monkeypatch.setenv("BOOMSIM_JIT_CACHE", str(fresh))
+    thermal = jit_cache._package_path(*jit_cache._sources(("tube_heat_nb",), REPO / "fmus" / "thermal"))
+    assert not thermal.exists()
+    env = dict(os.environ, PYTHONPATH=str(REPO), BOOMSIM_CACHE=str(shared_cache), BOOMSIM_JIT_CACHE=str(fresh))
+    env.pop(jit_cache.DISABLE_VARIABLE, None)
+    cmd = [sys.executable, "-m", "orchestrator", "run", "default", "--set", "boom.elements=2", "--set",
+           "run.end_time=0.08", "--quiet"]
+    proc = subprocess.Popen([*cmd, "--out", str(tmp_path / "first")], env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        first = proc.stderr.readline()
+        entry_cached = list((thermal / "__pycache__").glob("tube_heat_nb.advance-*.nbi"))
+        running = proc.poll() is None
+        rest = proc.stderr.read()
+        assert proc.wait(timeout=900) == 0, first + rest
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert first.rstrip("\n").startswith("boomsim: compiling the thermal kernel, once per machine: ~"), first + rest
+    assert first.rstrip("\n").endswith(" s")
+    assert running and not entry_cached         # said while compiling, not after
+    assert rest == ""                           # one line, and no structural line: its copied cache loaded warm
+    assert list((thermal / "__pycache__").glob("tube_heat_nb.advance-*.nbi"))
+    again = subprocess.run([*cmd, "--out", str(tmp_path / "second")], env=env, capture_output=True, text=True,
+                           timeout=600)
+    assert again.returncode == 0 and again.stderr == "", again.stderr

@@ -14,6 +14,7 @@ import fcntl
 import json
 import math
 import os
+import re
 import resource
 import shutil
 import signal
@@ -30,6 +31,7 @@ from orchestrator.scene import SCHEMA, SceneError, load_scene
 
 REPO = Path(__file__).resolve().parents[1]
 ELEMENTS = 2
+COMPILE_NOTICE = re.compile(r"^boomsim: compiling the [\w -]+ kernel, once per machine: ~\d+ s$")
 SHORT = ["--set", f"boom.elements={ELEMENTS}", "--set", "run.end_time=0.08", "--quiet"]   # 2 steps of 0.04 s
 
 
@@ -48,8 +50,9 @@ def boomsim(cache, *args, env=None, timeout=300, **kw):
 
 
 def one_line(proc, code, *needles):
-    """The exit status is ``code`` and stderr is one line, without a traceback, containing every needle."""
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    """The exit status is ``code`` and stderr is one line, without a traceback, containing every needle (besides
+    the notice of a first-ever kernel compile, which a cold session JIT cache gives the first run: cli._notices)."""
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and not COMPILE_NOTICE.match(ln)]
     assert proc.returncode == code, (proc.returncode, proc.stderr[-3000:])
     assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert len(lines) == 1, proc.stderr[-3000:]

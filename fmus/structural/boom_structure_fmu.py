@@ -128,12 +128,18 @@ class BoomStructureFmu(support.BoomFmuBase):
         config = assembly.StructuralConfig(**self.config_kwargs(par))
         # the compiled kernel (jit_cache: one compile per machine, logged while it runs); numpy where it cannot
         # be had, with one warning per instance saying why
-        kernels = assembly.load_kernels(announce=self.log)
-        saddle_solvers.kernels(announce=self.log)     # the integrator's banded LU, announced the same way
+        kernels = assembly.load_kernels(announce=self._announce)
+        saddle_solvers.kernels(announce=self._announce)     # the integrator's banded LU, announced the same way
         if kernels.module is None and not getattr(self, "_kernel_warned", False):
             self._kernel_warned = True
             self.log(f"{self.MODEL_NAME}: {kernels.message}", support.Fmi2Status.warning)
         return assembly.BoomStructure(config)
+
+    def _pending_compiles(self):
+        jit = assembly.jit_cache
+        line = jit.pending(assembly.KERNEL_MODULE, jit.STRUCTURAL_COMPILE_SECONDS, jit.STRUCTURAL_LABEL,
+                           group=jit.STRUCTURAL_GROUP)
+        return [line] if line else []
 
     def _kernel_inputs(self, inputs):
         return assembly.StructuralInputs(T0=inputs["T0"], T1=inputs["T1"], T2=inputs["T2"],

@@ -65,11 +65,24 @@ def cache_root() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "boomsim"
 
 
+def _sources(group, folder: Path) -> tuple[list[Path], str]:
+    """The source files of a group and the hash over all of them (16 hex digits), which names its cache copy."""
+    sources = [folder / f"{m}.py" for m in group]
+    h = hashlib.sha256()
+    for f in sources:
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return sources, h.hexdigest()[:16]
+
+
+def _package_path(sources: list[Path], digest: str) -> Path:
+    """Where the cache copy of a group lives: ``jit/<first>-<digest>/boomsim_jit_<first>_<digest>/``."""
+    return cache_root() / "jit" / f"{sources[0].stem}-{digest}" / f"boomsim_jit_{sources[0].stem}_{digest}"
+
+
 def _stable_copy(sources: list[Path], digest: str) -> Path | None:
     """The cache package holding copies of ``sources`` (written atomically where missing or different); None if
     the cache cannot be written."""
-    stem = f"boomsim_jit_{sources[0].stem}_{digest}"
-    package = cache_root() / "jit" / f"{sources[0].stem}-{digest}" / stem
+    package = _package_path(sources, digest)
     files = [(package / "__init__.py", b"")] + [(package / f.name, f.read_bytes()) for f in sources]
     try:
         package.mkdir(parents=True, exist_ok=True)
@@ -116,6 +129,35 @@ def load(name: str, announce=None, expected_seconds: float | None = None, label:
     return results[name]
 
 
+def _announcement(label: str, expected_seconds: float | None) -> str:
+    about = f": ~{expected_seconds:.0f} s" if expected_seconds else ""
+    return f"compiling the {label}, once per machine{about}"
+
+
+def pending(name: str, expected_seconds: float | None = None, label: str | None = None,
+            group: tuple[str, ...] | None = None, folder: str | os.PathLike | None = None) -> str | None:
+    """The line ``load`` (same arguments) would announce, if it would compile now; None if it would not (loaded in
+    this process already, ``BOOMSIM_NUMBA=0``, numba not installed, or the cache copy compiled before).
+
+    Cheap (no numba import: the sources are hashed and the cache folder looked at), so that an FMU can say what
+    is coming in an FMI call *before* the one that compiles: pythonfmu 0.7.0 hands an FMU's log messages to the
+    host only when the call that logged them returns, so a line logged by ``load`` itself arrives after the
+    compile."""
+    group = tuple(group) if group else (name,)
+    if name in _LOADED or os.environ.get(DISABLE_VARIABLE, "1").strip() == "0":
+        return None
+    try:
+        import importlib.util
+        if importlib.util.find_spec("numba") is None:
+            return None
+        sources, digest = _sources(group, Path(folder or HERE))
+    except (ImportError, ValueError, OSError):
+        return None
+    if _has_index(_package_path(sources, digest), group):
+        return None
+    return _announcement(label or f"{name} kernel", expected_seconds)
+
+
 def _import(group, announce, expected_seconds, label, folder) -> dict[str, Loaded]:
     def failed(message):
         return {m: Loaded(None, message=message) for m in group}
@@ -124,11 +166,7 @@ def _import(group, announce, expected_seconds, label, folder) -> dict[str, Loade
     except Exception as exc:   # ImportError, or a numba/llvmlite that fails to load
         return failed(f"numba is not importable ({exc}); the numpy kernels are used, at their (several times "
                       f"lower) speed")
-    sources = [folder / f"{m}.py" for m in group]
-    h = hashlib.sha256()
-    for f in sources:
-        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
-    digest = h.hexdigest()[:16]
+    sources, digest = _sources(group, folder)
     package = _stable_copy(sources, digest)
     note = ""
     if package is None:
@@ -136,8 +174,7 @@ def _import(group, announce, expected_seconds, label, folder) -> dict[str, Loade
                 f"set BOOMSIM_CACHE to a writable folder)")
     compiled_now = package is None or not _has_index(package, group)
     if compiled_now and announce is not None:
-        about = f": ~{expected_seconds:.0f} s" if expected_seconds else ""
-        announce(f"compiling the {label}, once per machine{about}")
+        announce(_announcement(label, expected_seconds))
     start = time.perf_counter()
     pkg_name = f"boomsim_jit_{sources[0].stem}_{digest}"
     try:

@@ -15,6 +15,8 @@ except ModuleNotFoundError as err:
     if err.name != "boom_thermal_fmu_support":
         raise
     from fmus import fmu_support as support
+from pathlib import Path
+
 from pythonfmu import DefaultExperiment
 
 from fmus.thermal import tube_heat
@@ -43,8 +45,16 @@ class BoomThermalFmu(support.ThermalFmuBase):
 
     def _make_model(self, par):
         config = tube_heat.ThermalConfig(**self.config_kwargs(par))   # bad values raise before anything is logged
-        kernel = tube_heat.load_kernel(announce=self.log)   # compiled once per machine, logged while it compiles
+        kernel = tube_heat.load_kernel(announce=self._announce)   # compiled once per machine, logged before
         if kernel.module is None and not getattr(self, "_kernel_warned", False):
             self._kernel_warned = True
             self.log(f"{self.MODEL_NAME}: {kernel.message}", support.Fmi2Status.warning)
         return tube_heat.TubeHeat(config)
+
+    def _pending_compiles(self):
+        jit = tube_heat.jit_cache
+        if jit is None:
+            return []
+        line = jit.pending(tube_heat.KERNEL_MODULE, tube_heat.KERNEL_COMPILE_SECONDS, tube_heat.KERNEL_LABEL,
+                           folder=Path(tube_heat.__file__).resolve().parent)
+        return [line] if line else []
