@@ -391,6 +391,9 @@ def _write_with_model_structure(src: Path, dst: Path, target: dict | None = None
         _declare_units_and_ranges(root)
         ET.indent(root, space="  ")
         xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+        sources = {item.filename: zin.read(item.filename) for item in zin.infolist()
+                   if item.filename.startswith("resources/") and item.filename.endswith(".py")}
+        compiled = _bytecode(sources, target)
         with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
             link = target is not None and target["shared"] and target["soname"] and target["libdir"]
             for item in zin.infolist():
@@ -398,6 +401,38 @@ def _write_with_model_structure(src: Path, dst: Path, target: dict | None = None
                 if link and item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
                     data = link_libpython(data, target)
                 zout.writestr(item.filename, data)
+            for name, data in compiled.items():
+                zout.writestr(name, data)
+
+
+def _bytecode(sources: dict[str, bytes], target: dict | None) -> dict[str, bytes]:
+    """``__pycache__`` entries for the FMU's Python files: bytecode of the target Python, validated against the
+    source's hash (``checked-hash``, PEP 552), not its time stamp, which unzipping resets.
+
+    Why: an FMU is unzipped to a new folder by most hosts (fmpy's simulate_fmu, libcosim), where every import of
+    the wrapper and its kernel package would compile ~8000 lines from source (0.2-0.4 s per instantiation, and in
+    every run where bytecode is not written, e.g. PYTHONDONTWRITEBYTECODE=1). A Python of another version ignores
+    the files (their tag names the version), and a changed source makes Python compile it as before. Compiled by
+    the target interpreter (``compileall``); if it cannot, the FMU ships no bytecode (a warning says why)."""
+    exe = (target or {}).get("executable") or sys.executable
+    with tempfile.TemporaryDirectory(prefix="boomsim_pyc_") as tmp:
+        root = Path(tmp)
+        for name, data in sources.items():
+            (root / name).parent.mkdir(parents=True, exist_ok=True)
+            (root / name).write_bytes(data)
+        try:
+            proc = subprocess.run([exe, "-m", "compileall", "-q", "--invalidation-mode", "checked-hash",
+                                   str(root / "resources")], capture_output=True, text=True, timeout=300,
+                                  env={k: v for k, v in os.environ.items() if not k.startswith("PYTHON")})
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            proc = None
+            why = str(exc)
+        else:
+            why = (proc.stderr or proc.stdout).strip()[-500:]
+        if proc is None or proc.returncode != 0:
+            print(f"warning: the FMU ships no bytecode ({exe} -m compileall failed: {why})", file=sys.stderr)
+            return {}
+        return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("__pycache__/*.pyc"))}
 
 
 def main(argv: list[str] | None = None) -> int:

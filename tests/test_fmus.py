@@ -191,8 +191,19 @@ def test_build_layout(built):
         assert f"resources/{stem}.py" in files
         assert f"resources/{stem}_support.py" in files
         assert "resources/fmus/__init__.py" not in files
-        shipped = sorted(f.split("/")[-1] for f in files if f.startswith(f"resources/fmus/{sub}/"))
+        shipped = sorted(f.split("/")[-1] for f in files if f.startswith(f"resources/fmus/{sub}/")
+                         and "/__pycache__/" not in f)
         assert shipped == sorted(f.name for f in build_fmus.kernel_files(sub))
+        # bytecode for the target Python beside every shipped module, checked against the source's hash
+        # (build_fmus._bytecode): a host that unzips to a new folder does not compile the sources again
+        tag = sys.implementation.cache_tag
+        for module in [f"resources/{stem}.py", *(f"resources/fmus/{sub}/{f}" for f in shipped)]:
+            folder, base = module.rsplit("/", 1)
+            pyc = f"{folder}/__pycache__/{base[:-3]}.{tag}.pyc"
+            assert pyc in files, pyc
+            with zipfile.ZipFile(path) as zf:
+                flags = int.from_bytes(zf.read(pyc)[4:8], "little")
+            assert flags == 0b11, (pyc, flags)        # PEP 552: hash-based (bit 0), checked (bit 1)
         assert not any(f.startswith("resources/fmus/") and not f.startswith(f"resources/fmus/{sub}/")
                        for f in files), "an FMU ships only its own kernel subpackage"
         assert {"numpy", "scipy"} <= {re.split(r"[<>=!~ ]", line)[0] for line in requirements.split()}

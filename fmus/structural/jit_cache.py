@@ -95,7 +95,25 @@ def _stable_copy(sources: list[Path], digest: str) -> Path | None:
             os.replace(tmp, target)
     except OSError:
         return None
+    _write_bytecode([target for target, _ in files])
     return package
+
+
+def _write_bytecode(files: list[Path]) -> None:
+    """Bytecode beside each copy where it is missing, validated by the source's hash (PEP 552): so that a process
+    that writes none (``PYTHONDONTWRITEBYTECODE=1``) does not compile the ~1700 lines of the kernels from source
+    at every start. Best effort: a failure leaves Python to compile as it would anyway."""
+    import importlib.util
+    for path in files:
+        try:
+            pyc = importlib.util.cache_from_source(str(path))
+            if os.path.isfile(pyc):
+                continue
+            import py_compile
+            py_compile.compile(str(path), cfile=pyc, doraise=True,
+                               invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+        except Exception:               # py_compile.PyCompileError, OSError, NotImplementedError (no cache tag)
+            return
 
 
 def _has_index(package: Path, members) -> bool:
