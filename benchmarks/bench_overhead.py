@@ -41,6 +41,7 @@ Usage (BOOMSIM_CACHE and BOOMSIM_JIT_CACHE as for any run)::
     python benchmarks/bench_overhead.py                                   # this tree, 2 runs
     python benchmarks/bench_overhead.py --compare /tmp/overhead-base --pairs 3   # old tree vs this, alternating
     python benchmarks/bench_overhead.py --set run.coupling=jacobi --end-time 20
+    python benchmarks/bench_overhead.py --calls --compare /tmp/overhead-base --pairs 3   # per FMU call, in-process
 
 With ``--compare OLD``, children of OLD and of this tree run alternately (old, new, old, new, ...) after one
 warm-up pair (which builds or loads the FMUs and the JIT cache), and the table gives each run and the
@@ -220,6 +221,95 @@ def kernel_outputs_split(seconds: float = 1.0) -> None:
             print(f"  {name:24s} n/a ({type(exc).__name__}: {exc})")
 
 
+CALLS_SCRIPT = r"""
+import json, sys, time, timeit
+sys.path.insert(0, TREE)
+import numpy as np
+from fmus.structural.boom_structure_fmu import BoomStructureFmu
+from fmus.thermal.boom_thermal_fmu import BoomThermalFmu
+H, N = 0.04, ELEMENTS
+s, t = BoomStructureFmu(instance_name="s", elements=N), BoomThermalFmu(instance_name="t", elements=N)
+by_name = lambda fmu: {v.name: vr for vr, v in fmu.vars.items()}
+vs, vt = by_name(s), by_name(t)
+temps = [f"T{j}[{k}]" for j in range(3) for k in range(1, N + 2)]
+geometry = ["boom_length", "boom_length_rate"] + [f"rz[{k},{i}]" for k in range(1, N + 2) for i in range(1, 4)]
+out_kind = lambda fmu, integer: [vr for vr, v in fmu.vars.items() if v.causality.name == "output"
+                                 and (type(v).__name__ == "Integer") == integer]
+s_real, s_int, t_real, t_int = out_kind(s, False), out_kind(s, True), out_kind(t, False), out_kind(t, True)
+s_in, t_in = [vs[n] for n in temps], [vt[n] for n in geometry]
+s_from = [s_real.index(vs[n]) for n in geometry]
+t_from = [t_real.index(vt[n]) for n in temps]
+for f in (s, t):
+    f.setup_experiment(0.0)
+    f.enter_initialization_mode()
+t.set_real(t_in, [s.get_real(s_real)[i] for i in s_from])
+s.exit_initialization_mode()
+t.exit_initialization_mode()
+time_now = 0.0
+for k in range(STEPS):                  # Gauss-Seidel, as the master does it (constant hold)
+    t.set_real(t_in, [s.get_real(s_real)[i] for i in s_from])
+    assert t.do_step(time_now, H)
+    s.set_real(s_in, [t.get_real(t_real)[i] for i in t_from])
+    assert s.do_step(time_now, H)
+    time_now += H
+yt, ys = [t.get_real(t_real)[i] for i in t_from], [s.get_real(s_real)[i] for i in s_from]
+def best(fn, number=2000):
+    return min(timeit.repeat(fn, number=number, repeat=7)) / number * 1e6
+r = {}
+r["structural set_real (33 temperatures)"] = best(lambda: s.set_real(s_in, yt))
+r["structural get_real (all real outputs)"] = best(lambda: s.get_real(s_real))
+r["structural get_integer"] = best(lambda: s.get_integer(s_int))
+r["thermal set_real (35 geometry)"] = best(lambda: t.set_real(t_in, ys))
+r["thermal get_real (all real outputs)"] = best(lambda: t.get_real(t_real))
+r["thermal get_integer"] = best(lambda: t.get_integer(t_int))
+r["structural _refresh_outputs (kernel outputs() included)"] = best(s._refresh_outputs)
+r["thermal _refresh_outputs"] = best(t._refresh_outputs)
+# do_step with the compiled advance replaced by a no-op (the state and its time unchanged): everything of one
+# fmi2DoStep in Python but the kernel, its call and the unboxing of its arguments
+k = s.model.stepper.k
+real_advance = k.advance
+k.advance = lambda *args: None
+r["structural do_step, kernel call a no-op"] = best(lambda: s.do_step(time_now, H), 1000)
+k.advance = real_advance
+tk = t.model._kernel_advance
+t.model._kernel_advance = lambda *args: 0           # the thermal state moves on in time, not in temperature
+clock = [time_now]
+def thermal_step():
+    t.do_step(clock[0], H)
+    clock[0] += H
+r["thermal do_step, kernel call a no-op"] = best(thermal_step, 1000)
+t.model._kernel_advance = tk
+print(json.dumps(r))
+"""
+
+
+def per_call(args) -> None:
+    """``--calls``: each FMU entry point the master calls every step, in-process (no pythonfmu C++ layer), best of 7
+    x 2000 calls on a state after ``--steps`` Gauss-Seidel steps; old and new trees alternately, in children."""
+    trees = [("old", Path(args.compare).resolve()), ("new", ROOT)] if args.compare else [("new", ROOT)]
+    rows: dict[str, dict[str, list]] = {}
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    for i in range(args.pairs):
+        for label, tree in trees:
+            script = (CALLS_SCRIPT.replace("TREE", repr(str(tree))).replace("ELEMENTS", str(args.elements))
+                      .replace("STEPS", str(args.steps)))
+            done = subprocess.run([sys.executable, "-c", script], cwd=tree, env=env, capture_output=True, text=True)
+            if done.returncode != 0:
+                raise SystemExit(f"{label} child failed:\n{done.stderr[-3000:]}")
+            for name, us in json.loads(done.stdout.strip().splitlines()[-1]).items():
+                rows.setdefault(name, {}).setdefault(label, []).append(us)
+    print(f"per call [us, wall, best of 7 x 2000 in-process, {args.elements} elements, after {args.steps} steps of "
+          f"0.04 s]; {args.pairs} children per tree, alternating; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
+          f"load {os.getloadavg()[0]:.2f}")
+    labels = [label for label, _ in trees]
+    print("| call | " + " | ".join(labels) + (" | old/new |" if len(labels) == 2 else " |"))
+    print("|---|" + "---|" * (len(labels) + (len(labels) == 2)))
+    for name, by in rows.items():
+        cells = [" / ".join(f"{v:.1f}" for v in by[label]) for label in labels]
+        ratio = [f"{min(by['old']) / min(by['new']):.2f}"] if len(labels) == 2 else []
+        print(f"| {name} | " + " | ".join(cells + ratio) + " |")
+
+
 # --------------------------------------------------------------------------------------------------
 # The parent: children, alternating, and the table
 # --------------------------------------------------------------------------------------------------
@@ -367,11 +457,19 @@ def main(argv=None) -> int:
     ap.add_argument("--new-first", action="store_true", help="alternate new, old, new, old, ... (order effects)")
     ap.add_argument("--kernel-outputs", action="store_true",
                     help="only: what the structural kernel's outputs() spends its time on, in this process")
+    ap.add_argument("--calls", action="store_true",
+                    help="only: the FMU entry points per call, in-process (with --compare: old and new alternately, "
+                         "--pairs children each)")
+    ap.add_argument("--elements", type=int, default=10, help="with --calls: boom elements (default 10)")
+    ap.add_argument("--steps", type=int, default=250, help="with --calls: steps before measuring (default 250)")
     args = ap.parse_args(argv)
     if args.child:
         child(args)
     if args.kernel_outputs:
         kernel_outputs_split()
+        return 0
+    if args.calls:
+        per_call(args)
         return 0
     trees = [("old", Path(args.compare).resolve()), ("new", ROOT)] if args.compare else [("new", ROOT)]
     if args.new_first:

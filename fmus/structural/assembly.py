@@ -267,7 +267,16 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         """Raise ValueError naming the first bad input value."""
         # fast path (every advance call): the shapes, T0 > 0, and one finiteness test of a sum (finite values of
         # any size sum to a finite or infinite value, nan or inf make it non-finite); the loops below name the
-        # culprit of a failed test (and pass an overflowing sum of finite values)
+        # culprit of a failed test (and pass an overflowing sum of finite values).  Float arrays (what the FMU
+        # passes) take one sum of their concatenation (4 us instead of 11-15: one reduction instead of five)
+        try:
+            T0, T1, T2, tip, torque = inputs.T0, inputs.T1, inputs.T2, inputs.tip_force, inputs.hub_torque
+            if (T0.dtype == T1.dtype == T2.dtype == tip.dtype == torque.dtype == np.float64
+                    and T0.shape == T1.shape == T2.shape == (self.n_nodes,) and T0.min() > 0.0
+                    and math.isfinite(np.concatenate((T0, T1, T2, tip, torque)).sum())):
+                return
+        except (AttributeError, TypeError, ValueError):     # not float arrays, or not 1-D: the general test
+            pass
         try:
             T0, T1, T2, tip, torque = (np.asarray(x, dtype=float) for x in (inputs.T0, inputs.T1, inputs.T2,
                                                                           inputs.tip_force, inputs.hub_torque))
@@ -302,7 +311,7 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         ``StructuralWorkBudgetError`` is raised, so that a caller (the FMU's fmi2DoStep) cannot hang.
         """
         self.check_inputs(inputs)
-        if not np.isfinite(t_end) or t_end < state.alpha.t:
+        if not math.isfinite(t_end) or t_end < state.alpha.t:
             raise ValueError(f"cannot advance from t={state.alpha.t} to t={t_end}")
         self.problem.inputs = inputs
         h = self.config.time_step
@@ -329,7 +338,7 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
             raise StructuralWorkBudgetError(f"structural solver stopped: {exc}") from exc
         except NewtonFailure as exc:
             raise StructuralSolverError(f"structural solver failed: {exc}") from exc
-        if not np.all(np.isfinite(alpha.q)):
+        if not np.isfinite(alpha.q).all():
             raise StructuralSolverError(f"structural solution is not finite at t={alpha.t}")
         return StructuralState(alpha=alpha, newton_iterations=stats.newton_iterations,
                                rejected_steps=stats.rejected, newton_failures=stats.rejected - stats.error_rejected,

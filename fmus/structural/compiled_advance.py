@@ -102,6 +102,7 @@ class CompiledAdvance:
         self._torque_flag = np.zeros(1)
         self._zero3, self._zero_flag = np.zeros(3), np.zeros(1)
         self._kt = None             # the thermal parts array the time buffers were built with
+        self._last_inputs = None    # (problem.inputs, thermal parts, what _inputs packed of them)
         self.stats = np.zeros(k.ST_SIZE)
         self._out = np.zeros(k.O_SIZE)
 
@@ -116,9 +117,12 @@ class CompiledAdvance:
         inputs = self._inputs()
         has_last, has_prev = state.dq_last is not None, state.dq_prev is not None
         zero = self._no_jerk
-        # one new array per call: the returned state's rows are views of it (an earlier state is never written)
-        X = np.array((state.q, state.v, state.a, state.acc, state.dq_last if has_last else zero,
-                      state.dq_prev if has_prev else zero), dtype=float)
+        # one new array per call: the returned state's rows are views of it (an earlier state is never written);
+        # one concatenation of the six rows (np.array of a tuple of arrays costs 2-3x more: it inspects the tuple)
+        X = np.concatenate((state.q, state.v, state.a, state.acc, state.dq_last if has_last else zero,
+                            state.dq_prev if has_prev else zero), dtype=float).reshape(6, -1)
+        if X.shape[1] != zero.shape[0]:
+            raise ValueError(f"the state has {X.size // 6} coordinates per row, the model {zero.shape[0]}")
         lam = np.array(state.lam, dtype=float)
         jerk = zero if state.jerk is None else np.ascontiguousarray(state.jerk, dtype=float)
         sv = np.array((state.t, state.h_last, state.h_prev, state.h_next, has_last, has_prev,
@@ -145,20 +149,29 @@ class CompiledAdvance:
         return new, stats
 
     def _inputs(self):
-        """The held inputs as step_nb takes them (the thermal parts recomputed when the temperatures changed)."""
+        """The held inputs as step_nb takes them (the thermal parts recomputed when the temperatures changed).
+
+        Kept while the problem holds the same inputs object and the same thermal parts: ``outputs`` after an
+        ``advance`` (every fmi2DoStep) then reuses what ``advance`` packed."""
         k = self.k
         problem = self.model.problem
         nb = problem._nb
         inp = problem.inputs
         kt = nb.thermal_parts(problem) if nb.thermal else nb.KT_parts
+        last = self._last_inputs
+        if last is not None and last[0] is inp and last[1] is kt:
+            return last[2]
         if kt is not self._kt:                  # new temperatures: the time buffers' thermal matrix is stale
             self._kt = kt
             self.time_buffers[6][k.T_VALID] = 0.0
         if inp is None:                         # outputs of the initial state, before any inputs are held
-            return kt, self._zero3, self._zero3, self._zero_flag
-        self._torque_flag[0] = 1.0 if problem._hub_torque_on else 0.0
-        return (kt, np.ascontiguousarray(inp.tip_force, dtype=float),
-                np.ascontiguousarray(inp.hub_torque, dtype=float), self._torque_flag)
+            packed = kt, self._zero3, self._zero3, self._zero_flag
+        else:
+            self._torque_flag[0] = 1.0 if problem._hub_torque_on else 0.0
+            packed = (kt, np.ascontiguousarray(inp.tip_force, dtype=float),
+                      np.ascontiguousarray(inp.hub_torque, dtype=float), self._torque_flag)
+        self._last_inputs = (inp, kt, packed)
+        return packed
 
     def outputs(self, state: AlphaState) -> dict:
         """The scalar outputs of BoomStructure.outputs at the state (one step_nb.outputs call)."""
