@@ -317,3 +317,25 @@ def test_cli_says_it_compiles_while_it_compiles(tmp_path, kernels, shared_cache,
     again = subprocess.run([*cmd, "--out", str(tmp_path / "second")], env=env, capture_output=True, text=True,
                            timeout=600)
     assert again.returncode == 0 and again.stderr == "", again.stderr
+
+
+def test_pending_says_what_load_would_announce(tmp_path, kernels, monkeypatch):
+    """jit_cache.pending (what the FMUs log in fmi2EnterInitializationMode): the line load() would announce for a
+    cold cache, nothing for a warm one, for a group loaded in this process, or with BOOMSIM_NUMBA=0; it imports
+    nothing and writes nothing."""
+    args = dict(expected_seconds=jit_cache.STRUCTURAL_COMPILE_SECONDS, label=jit_cache.STRUCTURAL_LABEL,
+                group=jit_cache.STRUCTURAL_GROUP)
+    thermal = dict(expected_seconds=12.0, label="thermal kernel", folder=REPO / "fmus" / "thermal")
+    monkeypatch.delenv(jit_cache.DISABLE_VARIABLE, raising=False)
+    assert jit_cache.pending(assembly.KERNEL_MODULE, **args) is None      # loaded in this process (`kernels`)
+    structural = jit_cache._package_path(*jit_cache._sources(jit_cache.STRUCTURAL_GROUP, jit_cache.HERE))
+    assert jit_cache._has_index(structural, jit_cache.STRUCTURAL_GROUP)   # the cache copy `kernels` loaded
+    monkeypatch.setattr(jit_cache, "_LOADED", {})                         # as in a new process:
+    assert jit_cache.pending(assembly.KERNEL_MODULE, **args) is None      # the warm copy announces nothing
+    monkeypatch.setenv("BOOMSIM_JIT_CACHE", str(tmp_path))                # an empty cache:
+    assert jit_cache.pending(assembly.KERNEL_MODULE, **args) == (
+        f"compiling the structural kernel, once per machine: ~{jit_cache.STRUCTURAL_COMPILE_SECONDS:.0f} s")
+    assert jit_cache.pending("tube_heat_nb", **thermal) == "compiling the thermal kernel, once per machine: ~12 s"
+    assert list(tmp_path.iterdir()) == []                                 # nothing written
+    monkeypatch.setenv(jit_cache.DISABLE_VARIABLE, "0")
+    assert jit_cache.pending(assembly.KERNEL_MODULE, **args) is None
