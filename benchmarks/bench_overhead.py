@@ -282,22 +282,58 @@ t.model._kernel_advance = tk
 print(json.dumps(r))
 """
 
+MASTER_SCRIPT = r"""
+import json, sys, timeit
+sys.path.insert(0, TREE)
+import numpy as np
+from orchestrator import coupling, master
+from orchestrator.scene import find_scene, load_scene
+captured = {}
+gauss_seidel = coupling.SCHEMES["gauss-seidel"]
+def capture(x, t, h):
+    captured["x"] = x
+    return gauss_seidel(x, t, h)
+master.SCHEMES["gauss-seidel"] = capture
+scene = load_scene(find_scene("scenes/default.toml"), [f"boom.elements={ELEMENTS}", "run.end_time=0.08"])
+res = master.run(scene, None)
+x = captured["x"]
+noop = lambda *args: 0                  # every FMI call (do_step, get, set) returns at once
+x.s_step = x.t_step = noop
+for b in [x.t_in, x.s_in, *x.get_s.__self__.blocks, *x.get_t.__self__.blocks]:
+    b._get = b._set = noop
+rec, row = x.rec, np.empty(len(res.columns))
+def body():                             # master.run's loop body but the CSV row
+    extra = gauss_seidel(x, 0.04, 0.04)
+    rec.step_done(1, 0.08, extra, x.newton_iterations(), x.constraint_residual())
+    x.fill(row, 0.08, extra)
+    rec.heartbeat()
+fmt = (",".join(["%.17g"] * len(row)) + "\n").encode()
+print(json.dumps({"master loop body, FMI calls no-ops (Gauss-Seidel, midpoint hold)":
+                  min(timeit.repeat(body, number=5000, repeat=7)) / 5000 * 1e6,
+                  "CSV row formatting (%.17g, the row as run)":
+                  min(timeit.repeat(lambda: fmt % tuple(row.tolist()), number=2000, repeat=7)) / 2000 * 1e6}))
+"""
+
 
 def per_call(args) -> None:
     """``--calls``: each FMU entry point the master calls every step, in-process (no pythonfmu C++ layer), best of 7
-    x 2000 calls on a state after ``--steps`` Gauss-Seidel steps; old and new trees alternately, in children."""
+    x 2000 calls on a state after ``--steps`` Gauss-Seidel steps, and the master's loop body with every FMI call a
+    no-op (a 2-step run of the default scene through the tree's FMUs, ``BOOMSIM_CACHE`` as for any run) and its
+    CSV row; old and new trees alternately, in children."""
     trees = [("old", Path(args.compare).resolve()), ("new", ROOT)] if args.compare else [("new", ROOT)]
     rows: dict[str, dict[str, list]] = {}
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     for i in range(args.pairs):
         for label, tree in trees:
-            script = (CALLS_SCRIPT.replace("TREE", repr(str(tree))).replace("ELEMENTS", str(args.elements))
-                      .replace("STEPS", str(args.steps)))
-            done = subprocess.run([sys.executable, "-c", script], cwd=tree, env=env, capture_output=True, text=True)
-            if done.returncode != 0:
-                raise SystemExit(f"{label} child failed:\n{done.stderr[-3000:]}")
-            for name, us in json.loads(done.stdout.strip().splitlines()[-1]).items():
-                rows.setdefault(name, {}).setdefault(label, []).append(us)
+            for template in (CALLS_SCRIPT, MASTER_SCRIPT):
+                script = (template.replace("TREE", repr(str(tree))).replace("ELEMENTS", str(args.elements))
+                          .replace("STEPS", str(args.steps)))
+                done = subprocess.run([sys.executable, "-c", script], cwd=tree, env=env, capture_output=True,
+                                      text=True)
+                if done.returncode != 0:
+                    raise SystemExit(f"{label} child failed:\n{done.stderr[-3000:]}")
+                for name, us in json.loads(done.stdout.strip().splitlines()[-1]).items():
+                    rows.setdefault(name, {}).setdefault(label, []).append(us)
     print(f"per call [us, wall, best of 7 x 2000 in-process, {args.elements} elements, after {args.steps} steps of "
           f"0.04 s]; {args.pairs} children per tree, alternating; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
           f"load {os.getloadavg()[0]:.2f}")
