@@ -27,6 +27,9 @@ the reference time grid (over the common time span):
 ``wall_time`` [s] is run.json ``wall_time.loop``: the co-simulation loop, without interpreter start, FMU
 build/unpack and instantiation (which do not depend on the accuracy settings); ``total`` if absent.
 
+With ``reference_results`` (`study`) every run, the plan's reference point included, is measured against
+given data instead, e.g. a converged reference shipped as a CSV (`load_reference_data`).
+
 Interpolating a run recorded at a coarser communication step adds its linear-interpolation error
 (about H^2/8 |x''|) to the measure: it is part of what that run delivers.
 """
@@ -167,7 +170,10 @@ def _running_peak_diff(pair) -> float:
 
 
 def _tip_T1_name(res) -> str | None:
-    """``T1[n+1]``: the largest node index among the T1 columns."""
+    """``T1[n+1]``: the largest node index among the T1 columns (``T1_tip`` in reference data that keep the
+    tip node only, docs/reference/fig7b_reference.csv)."""
+    if "T1_tip" in res.columns:
+        return "T1_tip"
     nodes = []
     for c in res.columns:
         if c.startswith("T1[") and c.endswith("]"):
@@ -176,6 +182,13 @@ def _tip_T1_name(res) -> str | None:
             except ValueError:
                 pass
     return f"T1[{max(nodes)}]" if nodes else None
+
+
+def load_reference_data(path: str | os.PathLike):
+    """A reference history shipped as a CSV (first column ``time``, e.g. docs/reference/fig7b_reference.csv)
+    as a `Results` for `compare` / ``study(reference_results=...)``."""
+    from .results import Results, read_csv
+    return Results(*read_csv(Path(path)))
 
 
 def compare(run, ref) -> dict[str, float]:
@@ -229,7 +242,7 @@ def write_markdown(path: Path, rows: Sequence[dict], title: str) -> None:
     lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         lines.append("| " + " | ".join([
-            "**reference**" if r["reference"] else r["key"], _fmt(r["value"]), _fmt(r["wall_time"]),
+            f"**{r['key']}**" if r["reference"] else r["key"], _fmt(r["value"]), _fmt(r["wall_time"]),
             _fmt(r["err_tip_z"]), _fmt(r["err_tip_z_envelope"]), _fmt(r["err_tip_y"]),
             _fmt(r["err_hub_attitude"]), _fmt(r["err_T1_tip"]),
             _fmt(r["growth_rate"]), r["status"]]) + " |")
@@ -280,7 +293,8 @@ def _tip_error(r) -> float:
 
 def study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]], out_dir: str | os.PathLike, *,
           reference: Sequence[tuple[str, Any]] = (), jobs: int | None = None, scheduler: str | None = None,
-          plot: bool = True, log: Callable[[str], None] | None = None) -> list[dict]:
+          plot: bool = True, log: Callable[[str], None] | None = None,
+          reference_results=None) -> list[dict]:
     """Run the reference and the one-at-a-time points; write study.csv, study.md and study.png.
 
     Parameters
@@ -297,6 +311,10 @@ def study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]], out_dir: st
         As in `orchestrator.batch.run_points`.
     plot : bool
         Write ``study.png``.
+    reference_results : Results-like, optional
+        Measure every run against these columns (a converged reference made elsewhere, e.g.
+        `load_reference_data` of a shipped file) instead of the reference run; the plan's reference point is
+        then the centre of the one-at-a-time design, its row keyed ``centre`` and measured like the others.
 
     Returns
     -------
@@ -313,9 +331,12 @@ def study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]], out_dir: st
     by_name = {r.point.name: r for r in results}
     ref_pr = by_name[ref_point.name]
     ref_res = ref_pr.load() if ref_pr.status == "completed" else None
+    if reference_results is not None:
+        ref_res = reference_results
     nan = float("nan")
     rows = []
-    entries = [("reference", ", ".join(f"{k}={format_value(v)}" for k, v in ref_point.settings), ref_point,
+    centre = "reference" if reference_results is None else "centre"
+    entries = [(centre, ", ".join(f"{k}={format_value(v)}" for k, v in ref_point.settings), ref_point,
                 True)] + [(k, v, p, False) for k, v, p in others]
     for key, value, p, is_ref in entries:
         pr = by_name[p.name]
@@ -331,7 +352,7 @@ def study(scene: Scene, varies: Sequence[tuple[str, Sequence[Any]]], out_dir: st
             row[f] = errs.get(f, nan)
         rows.append(row)
     write_csv(out / "study.csv", STUDY_FIELDS, ([r[f] for f in STUDY_FIELDS] for r in rows))
-    title = f"{scene.name}: accuracy against wall time (reference {entries[0][1]})"
+    title = f"{scene.name}: accuracy against wall time ({entries[0][0]} {entries[0][1]})"
     write_markdown(out / "study.md", rows, title)
     if plot:
         plot_work_precision(out / "study.png", rows, title)

@@ -146,3 +146,53 @@ def test_cli_study_bad_key_exits_2(tmp_path):
     assert r.stderr.strip().splitlines() == [
         "boomsim: error: --vary boom.tip_mass: no finest value is known for this key; give --reference boom.tip_mass=V"]
     assert not (tmp_path / "x" / "runs").exists()
+
+
+def test_compare_against_shipped_reference_data(tmp_path):
+    """A reference in the shipped format (docs/reference/fig7b_reference.csv: tip-only ``T1_tip``, every 0.01 s
+    over 0-2 s) read by `study.load_reference_data`, against a shorter run every 0.04 s with a 4-element mesh
+    (tip T1 is T1[5]).  Closed form: the run's tip z is t^2 sampled every h = 0.04 s, so its linear interpolant
+    at t is too high by (t - a)(a + h - t), at most h^2 / 4 = 4e-4 m at the interval midpoints, which lie on the
+    0.01 s reference grid; the reference peak over its whole span is 2^2 = 4 m -> err_tip_z = 1e-4, and the same
+    for the running peak (t^2 is increasing).  Only the common span t <= 1.6 s counts (beyond it the run, held
+    at its last value, would be 4 - 2.56 m off): tip y is 0.1 t in the reference, 0.1 t + 0.01 in the run ->
+    0.01 m / reference peak 0.2 m = 0.05; hub attitude 0 vs 0.002 t deg -> 0.0032 deg; T1_tip = t vs
+    T1[5] = t + 0.5 (T1[3] = 99, a mid node, ignored) -> 0.5 K.  Tolerance 1e-12 (round-off)."""
+    tr = np.round(np.arange(0.0, 2.0 + 1e-9, 0.01), 10)
+    cols = ["time", "boom_length", "tip_deflection_y", "tip_deflection_z", "hub_attitude_angle", "T1_tip", "T1_mid"]
+    path = tmp_path / "reference.csv"
+    np.savetxt(path, np.column_stack([tr, 1 + 0 * tr, 0.1 * tr, tr**2, 0 * tr, tr, 0 * tr]), delimiter=",",
+               header=",".join(cols), comments="", fmt="%.12g")
+    ref = study.load_reference_data(path)
+    assert ref.columns == cols and len(ref.time) == 201
+    t = np.round(np.arange(0.0, 1.6 + 1e-9, 0.04), 10)
+    run = Results(["time", "tip_deflection_z", "tip_deflection_y", "hub_attitude_angle"] +
+                  [f"T1[{k}]" for k in range(1, 6)],
+                  np.column_stack([t, t**2, 0.1 * t + 0.01, 0.002 * t, 0 * t, 0 * t, 99 + 0 * t, 0 * t, t + 0.5]))
+    e = study.compare(run, ref)
+    assert e["abs_tip_z"] == pytest.approx(4e-4, abs=1e-12)
+    assert e["err_tip_z"] == pytest.approx(1e-4, abs=1e-12)
+    assert e["err_tip_z_envelope"] == pytest.approx(1e-4, abs=1e-12)
+    assert e["abs_tip_y"] == pytest.approx(0.01, abs=1e-12) and e["err_tip_y"] == pytest.approx(0.05, abs=1e-12)
+    assert e["err_hub_attitude"] == pytest.approx(0.0032, abs=1e-12)
+    assert e["err_T1_tip"] == pytest.approx(0.5, abs=1e-12)
+
+
+def test_study_against_given_reference_data(tmp_path, monkeypatch):
+    """``study(reference_results=...)`` measures every run, the centre included, against the given columns.
+    A tiny study (solver.time_step 0.05 / 0.025, centre 0.025) is run, then re-read (finished runs are reused)
+    with the centre run's own results as the given reference: the errors must equal the first study's
+    exactly (the same arrays are compared), the centre row is keyed ``centre`` and is zero against itself."""
+    monkeypatch.setenv("BOOMSIM_CACHE", str(tmp_path / "cache"))
+    scene = load_scene(SCENE, TINY)
+    varies = [("solver.time_step", [0.05, 0.025])]
+    first = study.study(scene, varies, tmp_path / "st", jobs=2, plot=False)
+    assert [r["status"] for r in first] == ["completed", "completed"]
+    centre = Results.load(tmp_path / "st" / first[0]["run"])
+    second = study.study(scene, varies, tmp_path / "st", jobs=2, plot=False, reference_results=centre)
+    assert [r["key"] for r in second] == ["centre", "solver.time_step"]
+    assert second[0]["err_tip_z"] == 0.0 and second[0]["err_T1_tip"] == 0.0
+    assert first[1]["err_tip_z"] > 0.0
+    for f in study.ERROR_FIELDS:
+        assert second[1][f] == first[1][f] or (math.isnan(second[1][f]) and math.isnan(first[1][f])), f
+    assert "**centre**" in (tmp_path / "st" / "study.md").read_text()
