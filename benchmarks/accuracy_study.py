@@ -71,8 +71,8 @@ GROWTH_POINTS = [("run.coupling", "jacobi"), ("run.coupling", "gauss-seidel"), (
                  ("solver.step_tolerance", 0.0), ("solver.step_tolerance", 1e-8), ("boom.elements", 20)]
 
 
-# Hand-written from the runs of 2026-12-20 00:44-00:57 UTC (the first pass of this script); the runs are
-# deterministic, so a rerun reproduces its numbers, but check them against the tables after any code change.
+# Hand-written from the runs of 2026-12-20 (two passes, 00:44 and 01:18 UTC, identical results: the runs are
+# deterministic), so a rerun reproduces its numbers; check them against the tables after any code change.
 READING_7B = """**Reading (hand-written 2026-12-20 from these runs; the tables and bullets above are generated, this
 paragraph is not).**  The scene defaults meet issue 13's target as measured (running amplitude and
 post-deployment mean within 5 %), but the amplitude figure is not robust: at the same 15 elements a tighter
@@ -182,7 +182,7 @@ def centre_of(scene, lines):
     return [(k, scene[k]) for k, _ in lines]
 
 
-def fig7b_rows(study_rows, out_dir, reference, loads):
+def fig7b_rows(study_rows, out_dir, loads):
     """The study rows with the well-posed measures of fig7b_reference.measures and the CPU time added (NaN for a
     failed run or one whose CPU time was not recorded)."""
     ref_cols = f7.load(f7.REFERENCE_CSV)
@@ -201,7 +201,7 @@ def fig7b_rows(study_rows, out_dir, reference, loads):
     return rows
 
 
-def _lines_with_centre(rows, lines, scene, label_extra=""):
+def _lines_with_centre(rows, lines, scene):
     """Per varied key, its rows in the order of the values given, the centre row inserted at the scene's value."""
     centre = rows[0]
     out = []
@@ -348,12 +348,12 @@ def part_fig7b(out, jobs, log, loads, figs):
     log = loads.logger("fig7b", log)
     d1 = out / "default"
     rows = fig7b_rows(st.study(scene, FIG7B_LINES, d1, reference=centre_of(scene, FIG7B_LINES), jobs=jobs, log=log,
-                               reference_results=ref_data), d1, ref_data, loads)
+                               reference_results=ref_data), d1, loads)
     scene8 = load_scene(REPO / "scenes" / "default.toml", [f"solver.step_tolerance={FIG7B_MESH_AT!r}"])
     d2 = out / "default_mesh_tol1e-8"
     mesh_line = [("boom.elements", FIG7B_MESH_LINE)]
     rows8 = fig7b_rows(st.study(scene8, mesh_line, d2, reference=[("boom.elements", scene["boom.elements"])],
-                                jobs=jobs, log=log, reference_results=ref_data), d2, ref_data, loads)
+                                jobs=jobs, log=log, reference_results=ref_data), d2, loads)
     entries = _lines_with_centre(rows, FIG7B_LINES, scene)
     entries8 = [(k, v, r, False) for k, v, r, _ in _lines_with_centre(rows8, mesh_line, scene8)]
     centre = rows[0]
