@@ -49,6 +49,8 @@ examples:
   boomsim study heated_cantilever --set run.end_time=30 --vary solver.time_step=0.01,0.005,0.0025 \\
       --vary run.coupling=jacobi,gauss-seidel,iterative --out results/study_hc
   boomsim study default --vary boom.elements=4,6,10 --reference boom.elements=10 --out results/study_mesh
+  boomsim study default --vary boom.elements=10,15,20 --reference-data docs/reference/fig7b_reference.csv \\
+      --out results/study_converged        # distances to the shipped converged reference (docs/accuracy.md)
 """
 EXPORT_EPILOG = """\
 examples:
@@ -125,6 +127,9 @@ def _add_batch(sub) -> None:
         p.add_argument("--quiet", action="store_true", help="no line per finished run")
     t.add_argument("--reference", action="append", default=[], metavar="KEY=V",
                    help="reference value of a varied key (default: its finest value)")
+    t.add_argument("--reference-data", metavar="CSV",
+                   help="measure every run against this history instead of the reference run: a results.csv, "
+                   "or a converged reference such as docs/reference/fig7b_reference.csv (first column time)")
 
 
 def _add_ecosystem(sub) -> None:
@@ -398,8 +403,16 @@ def cmd_study(args) -> int:
         if not sep:
             raise InputError(f"--reference {text!r}: expected SECTION.KEY=VALUE")
         reference.append(parse_override(text))
+    given = None
+    if args.reference_data:
+        from .study import COMPARED_COLUMNS, load_reference_data
+        given = load_reference_data(args.reference_data)          # InputError names the file and the fault
+        if not set(COMPARED_COLUMNS) & set(given.columns):
+            raise InputError(f"--reference-data {args.reference_data}: none of the compared columns "
+                             f"({', '.join(COMPARED_COLUMNS)}) is in it (its columns: "
+                             f"{', '.join(given.columns[:8])}{', ...' if len(given.columns) > 8 else ''})")
     rows = study(scene, varies, args.out, reference=reference, jobs=args.jobs, scheduler=args.scheduler,
-                 plot=not args.no_plot, log=log)
+                 plot=not args.no_plot, log=log, reference_results=given)
     return _batch_done(rows, "study", Path(args.out) / "study.md")
 
 

@@ -184,6 +184,10 @@ def _tip_T1_name(res) -> str | None:
     return f"T1[{max(nodes)}]" if nodes else None
 
 
+#: The columns `compare` measures (a reference must hold at least one; a T1 column besides).
+COMPARED_COLUMNS = ("tip_deflection_z", "tip_deflection_y", "hub_attitude_angle")
+
+
 def load_reference_data(path: str | os.PathLike):
     """A reference history shipped as a CSV (first column ``time``, e.g. docs/reference/fig7b_reference.csv)
     as a `Results` for `compare` / ``study(reference_results=...)``."""

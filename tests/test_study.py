@@ -196,3 +196,48 @@ def test_study_against_given_reference_data(tmp_path, monkeypatch):
     for f in study.ERROR_FIELDS:
         assert second[1][f] == first[1][f] or (math.isnan(second[1][f]) and math.isnan(first[1][f])), f
     assert "**centre**" in (tmp_path / "st" / "study.md").read_text()
+
+
+def test_cli_study_against_reference_data(tmp_path):
+    """``boomsim study --reference-data CSV`` measures every run against the file's columns.  The file here is
+    a constant tip z = 1 m (tip y = 0) on the runs' own 0.05 s grid over 0-0.3 s, so no interpolation enters:
+    each row's err_tip_z must be max_t |z_run(t) - 1| / 1, computed from that run's results.csv, to the 10
+    significant digits study.csv holds (batch.write_csv: relative 1e-9), and the centre row is keyed ``centre``."""
+    ref = tmp_path / "ref.csv"
+    t = np.round(np.arange(0.0, 0.3 + 1e-9, 0.05), 10)
+    np.savetxt(ref, np.column_stack([t, 1.0 + 0 * t, 0 * t]), delimiter=",", comments="", fmt="%.12g",
+               header="time,tip_deflection_z,tip_deflection_y")
+    env = dict(os.environ, BOOMSIM_CACHE=str(tmp_path / "cache"), PYTHONPATH=str(REPO))
+    out = tmp_path / "st"
+    r = subprocess.run([sys.executable, "-m", "orchestrator", "study", SCENE, *sum((["--set", s] for s in TINY), []),
+                        "--vary", "solver.time_step=0.05,0.025", "--reference-data", ref, "--out", out, "--jobs", "2",
+                        "--no-plot"], env=env, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    with open(out / "study.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["key"] for row in rows] == ["centre", "solver.time_step"]
+    for row in rows:
+        res = Results.load(out / row["run"])
+        assert np.array_equal(np.asarray(res["time"]), t)
+        expected = float(np.max(np.abs(np.asarray(res["tip_deflection_z"]) - 1.0)))
+        assert float(row["err_tip_z"]) == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("content, needle", [
+    (None, "cannot read"),
+    ("time,foo\n0,1\n0.05,2\n", "none of the compared columns (tip_deflection_z, tip_deflection_y, hub_attitude_angle)"),
+])
+def test_cli_study_bad_reference_data_exits_2(tmp_path, content, needle):
+    """A missing or unusable --reference-data file: exit 2, one line naming the file and the fault, nothing run."""
+    ref = tmp_path / "ref.csv"
+    if content is not None:
+        ref.write_text(content)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-m", "orchestrator", "study", SCENE, "--vary", "solver.time_step=0.05,0.025",
+                        "--reference-data", ref, "--out", tmp_path / "x"], env=env, cwd=REPO, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(ref) in lines[0] and needle in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "x" / "runs").exists()
