@@ -101,8 +101,7 @@ class CompiledAdvance:
         self._no_jerk = np.zeros(nc)
         self._torque_flag = np.zeros(1)
         self._zero3, self._zero_flag = np.zeros(3), np.zeros(1)
-        self._kt = None             # the thermal parts array the time buffers were built with
-        self._last_inputs = None    # (problem.inputs, thermal parts, what _inputs packed of them)
+        self._last_inputs = None    # (problem.inputs, thermal parts the time buffers were built with, their packing)
         self.stats = np.zeros(k.ST_SIZE)
         self._out = np.zeros(k.O_SIZE)
 
@@ -161,8 +160,7 @@ class CompiledAdvance:
         last = self._last_inputs
         if last is not None and last[0] is inp and last[1] is kt:
             return last[2]
-        if kt is not self._kt:                  # new temperatures: the time buffers' thermal matrix is stale
-            self._kt = kt
+        if last is None or last[1] is not kt:   # new temperatures: the time buffers' thermal matrix is stale
             self.time_buffers[6][k.T_VALID] = 0.0
         if inp is None:                         # outputs of the initial state, before any inputs are held
             packed = kt, self._zero3, self._zero3, self._zero_flag
