@@ -620,6 +620,13 @@ class BoomFmuBase(Fmi2Slave):
             announced.add(line)
             self.log(line)
 
+    def _warn_if_numpy(self, loaded) -> None:
+        """One warning per instance when a kernel loader fell back to numpy (``loaded.module`` None), with its
+        reason (``loaded.message``)."""
+        if loaded.module is None and not getattr(self, "_kernel_warned", False):
+            self._kernel_warned = True
+            self.log(f"{self.MODEL_NAME}: {loaded.message}", Fmi2Status.warning)
+
     @_fmi_entry
     def exit_initialization_mode(self):
         self._require_state("fmi2ExitInitializationMode", INITIALIZATION_MODE)

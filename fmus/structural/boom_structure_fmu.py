@@ -130,9 +130,7 @@ class BoomStructureFmu(support.BoomFmuBase):
         # be had, with one warning per instance saying why
         kernels = assembly.load_kernels(announce=self._announce)
         saddle_solvers.kernels(announce=self._announce)     # the integrator's banded LU, announced the same way
-        if kernels.module is None and not getattr(self, "_kernel_warned", False):
-            self._kernel_warned = True
-            self.log(f"{self.MODEL_NAME}: {kernels.message}", support.Fmi2Status.warning)
+        self._warn_if_numpy(kernels)
         return assembly.BoomStructure(config)
 
     def _pending_compiles(self):

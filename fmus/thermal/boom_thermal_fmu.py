@@ -46,9 +46,7 @@ class BoomThermalFmu(support.ThermalFmuBase):
     def _make_model(self, par):
         config = tube_heat.ThermalConfig(**self.config_kwargs(par))   # bad values raise before anything is logged
         kernel = tube_heat.load_kernel(announce=self._announce)   # compiled once per machine, logged before
-        if kernel.module is None and not getattr(self, "_kernel_warned", False):
-            self._kernel_warned = True
-            self.log(f"{self.MODEL_NAME}: {kernel.message}", support.Fmi2Status.warning)
+        self._warn_if_numpy(kernel)
         return tube_heat.TubeHeat(config)
 
     def _pending_compiles(self):
