@@ -67,12 +67,12 @@ def captured_calls(n, times):
         if k in wanted:
             grabbed = {}
 
-            def grab(*args, _grabbed=grabbed):
-                _grabbed["args"] = _copy(args)
-                return kernel.advance(*args)
+            def grab(*args, _grabbed=grabbed):      # advance_outputs: advance's arguments and the outputs' array
+                _grabbed["args"] = _copy(args[:-1])
+                return kernel.advance_outputs(*args)
 
             stepper.k = types.SimpleNamespace(**{a: getattr(kernel, a) for a in dir(kernel) if not a.startswith("__")})
-            stepper.k.advance = grab
+            stepper.k.advance_outputs = grab
             try:
                 state = model.advance(state, t, inputs_at(n, t))
             finally:

@@ -267,10 +267,11 @@ r["thermal _refresh_outputs"] = best(t._refresh_outputs)
 # do_step with the compiled advance replaced by a no-op (the state and its time unchanged): everything of one
 # fmi2DoStep in Python but the kernel, its call and the unboxing of its arguments
 k = s.model.stepper.k
-real_advance = k.advance
-k.advance = lambda *args: None
+name = "advance_outputs" if hasattr(k, "advance_outputs") else "advance"   # the call compiled_advance makes
+real_advance = getattr(k, name)
+setattr(k, name, lambda *args: None)
 r["structural do_step, kernel call a no-op"] = best(lambda: s.do_step(time_now, H), 1000)
-k.advance = real_advance
+setattr(k, name, real_advance)
 tk = t.model._kernel_advance
 t.model._kernel_advance = lambda *args: 0           # the thermal state moves on in time, not in temperature
 clock = [time_now]

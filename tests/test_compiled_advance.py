@@ -177,3 +177,30 @@ def test_compiled_outputs_match_numpy(kw):
         if key.startswith("tip_"):
             size = max(size, want["boom_length"])   # a difference of positions: round-off of the lengths
         assert np.max(np.abs(np.asarray(got[key]) - np.asarray(value))) <= 1e-12 * size, key
+
+
+def test_outputs_from_the_advance_call_are_those_of_a_separate_outputs_call():
+    """advance_outputs (one compiled call per fmi2DoStep) leaves in CompiledAdvance._out what step_nb.outputs
+    computes for the new state, bit for bit; outputs() of any other state, or under other inputs, calls
+    step_nb.outputs again (reference: the separate step_nb.outputs call the stepper made before)."""
+    n = 4
+    model = BoomStructure(StructuralConfig(hub="free", spin_rate=SPIN_3RPM, elements=n))
+    stepper = model.stepper
+    k = stepper.k
+    state = model.initial_state()
+    first = model.outputs(state)
+    for step in range(1, 6):
+        before = state
+        state = model.advance(state, 0.04 * step, _inputs(n, 0.04 * step))
+        fused = stepper.outputs(state.alpha)
+        inputs = stepper._inputs()
+        separate = np.zeros(k.O_SIZE)
+        k.outputs(stepper.ip, stepper.fp, stepper.model_arrays, inputs, stepper.time_buffers, state.alpha.q,
+                  state.alpha.v, float(state.alpha.t), separate)
+        assert np.array_equal(stepper._out, separate)
+        assert fused["tip_deflection_z"] == float(separate[k.O_TIP_Z])
+        # an earlier state is not answered from the cache
+        again = stepper.outputs(before.alpha)
+        assert stepper._out_of is None
+        assert again["tip_deflection_z"] != fused["tip_deflection_z"]
+    assert first["boom_length"] < fused["boom_length"]          # the deployment moved the boom on

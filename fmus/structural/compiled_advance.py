@@ -104,6 +104,8 @@ class CompiledAdvance:
         self._last_inputs = None    # (problem.inputs, thermal parts the time buffers were built with, their packing)
         self.stats = np.zeros(k.ST_SIZE)
         self._out = np.zeros(k.O_SIZE)
+        # (state, packed inputs) whose outputs advance's call left in _out (one compiled call per fmi2DoStep)
+        self._out_of = None
 
     def reset(self):
         """Forget the modified-Newton LU (a restored FMU state starts with a fresh matrix)."""
@@ -128,9 +130,10 @@ class CompiledAdvance:
                        state.jerk is not None), dtype=float)
         st = self.stats
         t_start = time.perf_counter()
-        k.advance(self.ip, self.fp, self.model_arrays, inputs, self.time_buffers, self.cache, self.cst, X, lam,
-                  jerk, sv, float(t_end), float(h), float(h_min), float(tolerance or 0.0),
-                  -1 if max_attempts is None else int(max_attempts), st)
+        self._out_of = None
+        k.advance_outputs(self.ip, self.fp, self.model_arrays, inputs, self.time_buffers, self.cache, self.cst, X,
+                          lam, jerk, sv, float(t_end), float(h), float(h_min), float(tolerance or 0.0),
+                          -1 if max_attempts is None else int(max_attempts), st, self._out)
         time_total = time.perf_counter() - t_start
         c = st.tolist()
         stats = AdvanceStats(steps=int(c[k.ST_STEPS]), rejected=int(c[k.ST_REJECTED]),
@@ -145,6 +148,7 @@ class CompiledAdvance:
                          X[k.X_DQ_LAST] if s[k.S_HAS_LAST] else None, s[k.S_H_LAST], s[k.S_H_NEXT],
                          X[k.X_DQ_PREV] if s[k.S_HAS_PREV] else None, s[k.S_H_PREV],
                          state.jerk if s[k.S_HAS_JERK] else None)
+        self._out_of = (new, inputs)        # self._out holds the outputs of this state with these inputs
         return new, stats
 
     def _inputs(self):
@@ -175,8 +179,12 @@ class CompiledAdvance:
         """The scalar outputs of BoomStructure.outputs at the state (one step_nb.outputs call)."""
         k = self.k
         out = self._out
-        k.outputs(self.ip, self.fp, self.model_arrays, self._inputs(), self.time_buffers, state.q, state.v,
-                  float(state.t), out)
+        inputs = self._inputs()
+        done = self._out_of
+        if done is None or done[0] is not state or done[1] is not inputs:
+            self._out_of = None
+            k.outputs(self.ip, self.fp, self.model_arrays, inputs, self.time_buffers, state.q, state.v,
+                      float(state.t), out)
         spin = self.model.config.spin_rate != 0.0
         return {"tip_deflection_y": float(out[k.O_TIP_Y]), "tip_deflection_z": float(out[k.O_TIP_Z]),
                 "hub_attitude_angle": float(out[k.O_ANGLE_UNSIGNED] if spin else out[k.O_ANGLE_PLANAR]),

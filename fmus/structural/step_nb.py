@@ -685,6 +685,17 @@ def outputs(ip, fp, model, inputs, tb, q, v, t, out):
     out[O_PHI] = big
 
 
+@njit(cache=True)
+def advance_outputs(ip, fp, model, inputs, tb, cache, cst, X, lam_x, jerk, sv, t_end, h, h_min, tolerance,
+                    max_attempts, stats, out):
+    """``advance``, then on success ``outputs`` of the new state into out: the two calls of every fmi2DoStep in
+    one (the ~40 arguments are unboxed once; the same arithmetic in the same order as the two calls)."""
+    advance(ip, fp, model, inputs, tb, cache, cst, X, lam_x, jerk, sv, t_end, h, h_min, tolerance, max_attempts,
+            stats)
+    if stats[ST_STATUS] == OK:
+        outputs(ip, fp, model, inputs, tb, X[X_Q], X[X_V], sv[S_T], out)
+
+
 def warm_up():
     """Compile ``advance`` for the argument types compiled_advance passes (a one-element clamped boom's shapes);
     max_attempts = 0 returns before the first step, so no value needs to be consistent."""
@@ -712,6 +723,6 @@ def warm_up():
     q[3:6] = 1.0
     outputs(ip, fp, model, inputs, tb, q, q, 0.0, np.zeros(O_SIZE))
     stats = np.zeros(ST_SIZE)
-    advance(ip, fp, model, inputs, tb, cache, np.zeros(C_SIZE), np.zeros((X_ROWS, nc)), np.zeros(m), np.zeros(nc),
-            np.zeros(S_SIZE), 1e-3, 1e-3, 1e-6, 1e-6, 0, stats)
+    advance_outputs(ip, fp, model, inputs, tb, cache, np.zeros(C_SIZE), np.zeros((X_ROWS, nc)), np.zeros(m),
+                    np.zeros(nc), np.zeros(S_SIZE), 1e-3, 1e-3, 1e-6, 1e-6, 0, stats, np.zeros(O_SIZE))
     assert stats[ST_STATUS] == BUDGET
