@@ -186,11 +186,12 @@ class CompiledAdvance:
             k.outputs(self.ip, self.fp, self.model_arrays, inputs, self.time_buffers, state.q, state.v,
                       float(state.t), out)
         spin = self.model.config.spin_rate != 0.0
-        return {"tip_deflection_y": float(out[k.O_TIP_Y]), "tip_deflection_z": float(out[k.O_TIP_Z]),
-                "hub_attitude_angle": float(out[k.O_ANGLE_UNSIGNED] if spin else out[k.O_ANGLE_PLANAR]),
-                "hub_spin_rate": float(out[k.O_SPIN_RATE]), "boom_length": float(out[k.O_LENGTH]),
-                "boom_length_rate": float(out[k.O_LENGTH_RATE]), "kinetic_energy": float(out[k.O_KINETIC]),
-                "strain_energy": float(out[k.O_STRAIN]), "constraint_residual": float(out[k.O_PHI])}
+        o = out.tolist()                    # Python floats, one conversion for all ten
+        return {"tip_deflection_y": o[k.O_TIP_Y], "tip_deflection_z": o[k.O_TIP_Z],
+                "hub_attitude_angle": o[k.O_ANGLE_UNSIGNED] if spin else o[k.O_ANGLE_PLANAR],
+                "hub_spin_rate": o[k.O_SPIN_RATE], "boom_length": o[k.O_LENGTH],
+                "boom_length_rate": o[k.O_LENGTH_RATE], "kinetic_energy": o[k.O_KINETIC],
+                "strain_energy": o[k.O_STRAIN], "constraint_residual": o[k.O_PHI]}
 
     def reason(self, st) -> str:
         """The failed Newton iteration's reason, worded as generalized_alpha's _NewtonMonitor words it."""
