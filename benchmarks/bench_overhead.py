@@ -265,7 +265,8 @@ r["thermal get_integer"] = best(lambda: t.get_integer(t_int))
 r["structural _refresh_outputs (kernel outputs() included)"] = best(s._refresh_outputs)
 r["thermal _refresh_outputs"] = best(t._refresh_outputs)
 # do_step with the compiled advance replaced by a no-op (the state and its time unchanged): everything of one
-# fmi2DoStep in Python but the kernel, its call and the unboxing of its arguments
+# fmi2DoStep in Python but the kernel, its call and the unboxing of its arguments (with advance_outputs the
+# compiled outputs() too: it runs inside that call)
 k = s.model.stepper.k
 name = "advance_outputs" if hasattr(k, "advance_outputs") else "advance"   # the call compiled_advance makes
 real_advance = getattr(k, name)
