@@ -291,7 +291,7 @@ class StepController:
             # grow by at most GROW_MAX over the step actually tested (a step cut short to land on t_end
             # proves nothing about longer ones), only as far as the window's largest error allows at this
             # step, and only by a worthwhile factor; else keep step and LU
-            h_envelope = h_try * self.error_factor(max(err, h3 * float(e[:-1].max())))
+            h_envelope = h_try * self.error_factor(max(err, h3 * float(e[:-1].max())) if e.size > 1 else err)
             candidate = min(self.h, h_envelope, self.GROW_MAX * h_try)
             if candidate >= self.GROW_MIN * self.h_cur:
                 self.h_cur = candidate
