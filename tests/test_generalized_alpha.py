@@ -12,7 +12,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.special import ellipj, ellipk
 
-from fmus.structural.generalized_alpha import AlphaState, GeneralizedAlpha, NewtonFailure, StepController
+from fmus.structural.generalized_alpha import AlphaState, GeneralizedAlpha, NewtonFailure
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -556,31 +556,6 @@ def test_adaptive_steps_shrink_for_a_fast_mode_and_grow_back():
     assert relative_error(st_fixed) > 0.5
 
 
-def test_adaptive_step_holds_through_an_oscillation(monkeypatch):
-    """x'' + (2 pi)^2 x = 0 over 10 periods, tolerance 1e-4, communication steps of 0.1 s.  The local error
-    estimate c_e h^2 |acc_{n+1} - acc_n| swings with the phase (it vanishes where the jerk does), so a
-    controller that grows the step at every low swing cuts it again at the next high one.  StepController
-    judges a growth on the envelope of the last WINDOW accepted errors.  Expected, measured on this run:
-    1 rejected step of 734 (WINDOW = 8) against 15 of 674 with the last error alone (WINDOW = 1), and a
-    final error of 8.7e-4 against 1.4e-3: at most 3 rejections, at least 4x fewer than WINDOW = 1, and an
-    error no larger than its, for fewer than 1.2x its steps."""
-    def run():
-        ga = GeneralizedAlpha(0.8)
-        st = ga.initialize(Oscillator(2.0 * np.pi), 0.0, [1.0], [0.0])
-        steps = rejected = 0
-        for k in range(1, 101):
-            st, stats = ga.advance(Oscillator(2.0 * np.pi), st, 0.1 * k, 0.1, tolerance=1e-4)
-            steps, rejected = steps + stats.steps, rejected + stats.rejected
-        return steps, rejected, abs(st.q[0] - np.cos(2.0 * np.pi * 10.0))
-
-    steps, rejected, error = run()
-    monkeypatch.setattr(StepController, "WINDOW", 1)
-    steps_1, rejected_1, error_1 = run()
-    assert rejected <= 3 and 4 * rejected <= rejected_1
-    assert error <= error_1
-    assert steps < 1.2 * steps_1
-
-
 def test_adaptive_state_survives_copy_and_pickle_and_bad_tolerance_raises():
     """h_next (the controller's proposal) is part of AlphaState: copy() and pickle keep it (a rolled-back FMU
     resumes with the same step); a tolerance <= 0 or nan raises ValueError naming it."""
@@ -590,13 +565,6 @@ def test_adaptive_state_survives_copy_and_pickle_and_bad_tolerance_raises():
     assert 0.0 < st.h_next <= 0.1
     assert st.copy().h_next == st.h_next
     assert pickle.loads(pickle.dumps(st)).h_next == st.h_next
-    assert st.errors is not None and st.errors.shape == (StepController.WINDOW,) and st.errors.max() > 0.0
-    assert np.array_equal(st.copy().errors, st.errors)
-    assert np.array_equal(pickle.loads(pickle.dumps(st)).errors, st.errors)
-    # a restart from the pickled state takes the same steps as the run that did not stop
-    cont, s1 = ga.advance(Oscillator(2.0 * np.pi), st, 2.0, 0.1, tolerance=1e-6)
-    again, s2 = ga.advance(Oscillator(2.0 * np.pi), pickle.loads(pickle.dumps(st)), 2.0, 0.1, tolerance=1e-6)
-    assert (s1.steps, s1.rejected) == (s2.steps, s2.rejected) and np.array_equal(cont.q, again.q)
     for bad in (0.0, -1e-6, float("nan")):
         with pytest.raises(ValueError, match="tolerance"):
             ga.advance(Oscillator(2.0 * np.pi), st, 0.5, 0.1, tolerance=bad)

@@ -55,11 +55,11 @@ def test_default_toml_is_the_default_scene_at_3_rpm_and_80_deg():
     heating.incidence_deg = 80 (the schema defaults are the first section-4 case, 0 rpm and 0 deg), with
     the steps docs/accuracy.md recommends for heated scenes: H = h_max = 0.04 s with the midpoint hold (the
     schema keeps 0.01 s and the constant hold of a plain FMI master), and with the mesh and tolerance chosen
-    against the converged reference (docs/reference/README.md: 20 elements, 1e-7 m; the schema keeps the cheaper
+    against the converged reference (docs/reference/README.md: 15 elements, 1e-7 m; the schema keeps the cheaper
     10 elements and 1e-6 m)."""
     s, d = load_scene(SCENES / "default.toml"), default_scene()
     assert dict(s.values) == dict(d.values, **{"hub.spin_rate_rpm": 3.0, "heating.incidence_deg": 80.0},
-                                  **HEATED_SCENE_STEPS, **{"boom.elements": 20, "solver.step_tolerance": 1e-7})
+                                  **HEATED_SCENE_STEPS, **{"boom.elements": 15, "solver.step_tolerance": 1e-7})
     assert s.name == "default" and s.explicit
 
 

@@ -23,7 +23,7 @@ HUB_MODE = {"clamped": 0, "free": 1, "spin-driven": 2}      # step_nb.HUB_*
 # the method constants step_nb holds as literals (numba folds them), with the Python class they mirror
 _CONSTANTS = {"SLACK": StepController, "SAFETY": StepController, "GROW_MAX": StepController,
               "GROW_MIN": StepController, "KEEP": StepController, "SHRINK_MIN": StepController,
-              "SHRINK_MAX": StepController, "ERROR_EXPONENT": StepController, "WINDOW": StepController,
+              "SHRINK_MAX": StepController, "ERROR_EXPONENT": StepController,
               "THETA_DIVERGE": GeneralizedAlpha, "ROUNDOFF_FACTOR": GeneralizedAlpha,
               "NOISE_FACTOR": GeneralizedAlpha, "NOISE_TOL_FRACTION": GeneralizedAlpha,
               "EXTRAPOLATE_MIN_DALPHA": GeneralizedAlpha, "ROTATION_NEGLIGIBLE": GeneralizedAlpha,
@@ -126,10 +126,8 @@ class CompiledAdvance:
             raise ValueError(f"the state has {X.size // 6} coordinates per row, the model {zero.shape[0]}")
         lam = np.array(state.lam, dtype=float)
         jerk = zero if state.jerk is None else np.ascontiguousarray(state.jerk, dtype=float)
-        sv = np.empty(k.S_SIZE)
-        sv[:k.S_ERRORS] = (state.t, state.h_last, state.h_prev, state.h_next, has_last, has_prev,
-                           state.jerk is not None)
-        sv[k.S_ERRORS:] = 0.0 if state.errors is None else state.errors
+        sv = np.array((state.t, state.h_last, state.h_prev, state.h_next, has_last, has_prev,
+                       state.jerk is not None), dtype=float)
         st = self.stats
         t_start = time.perf_counter()
         self._out_of = None
@@ -149,7 +147,7 @@ class CompiledAdvance:
         new = AlphaState(s[k.S_T], X[k.X_Q], X[k.X_V], X[k.X_A], X[k.X_ACC], lam,
                          X[k.X_DQ_LAST] if s[k.S_HAS_LAST] else None, s[k.S_H_LAST], s[k.S_H_NEXT],
                          X[k.X_DQ_PREV] if s[k.S_HAS_PREV] else None, s[k.S_H_PREV],
-                         state.jerk if s[k.S_HAS_JERK] else None, sv[k.S_ERRORS:] if tolerance else None)
+                         state.jerk if s[k.S_HAS_JERK] else None)
         self._out_of = (new, inputs)        # self._out holds the outputs of this state with these inputs
         return new, stats
 

@@ -151,16 +151,13 @@ class AlphaState:
     dq_prev: np.ndarray | None = None
     h_prev: float = 0.0
     jerk: np.ndarray | None = None   # da/dt at t for the first step's acc = a + (alpha_m - alpha_f) h jerk
-    errors: np.ndarray | None = None  # adaptive stepping: the last StepController.WINDOW accepted steps' local
-                                      # error coefficients err / h^3 [1/s^3], oldest first (None: none yet)
 
     def copy(self) -> "AlphaState":
         """Deep copy."""
         return AlphaState(float(self.t), self.q.copy(), self.v.copy(), self.a.copy(), self.acc.copy(),
                           self.lam.copy(), None if self.dq_last is None else self.dq_last.copy(), self.h_last,
                           self.h_next, None if self.dq_prev is None else self.dq_prev.copy(), self.h_prev,
-                          None if self.jerk is None else self.jerk.copy(),
-                          None if self.errors is None else self.errors.copy())
+                          None if self.jerk is None else self.jerk.copy())
 
 
 @dataclass
@@ -209,14 +206,6 @@ class StepController:
     SHRINK_MAX]), an accepted one grows by at most GROW_MAX and only by a worthwhile factor (>= GROW_MIN: a
     constant step keeps the modified-Newton LU), and each call covers its interval with equal steps so that
     a stable step size stays the same across communication steps (``AlphaState.h_next`` carries it).
-
-    Growth is judged on the envelope of the last WINDOW accepted steps' errors, each scaled to the current
-    step by h^3, not on the last error alone: in a ringing the estimate swings with the oscillation's phase,
-    and growing at each low swing made the step oscillate (shrink, grow, reject), each new h a new matrix.  On
-    the section-4 run at 1e-7 m (0-20 s, 10 elements) the last-error rule took 26 584 steps with 2912 rejected
-    and 11 941 matrices, the envelope 26 952 steps, 31 rejected and 630 matrices, and was the closer of the
-    two to a 1e-10 m run (fmus/structural/README.md).  The window survives between calls in
-    ``AlphaState.errors``; a shrink still follows the last error alone.
     """
 
     SLACK = 1e-9                  # a remainder within this relative margin of h is taken in one step
@@ -227,15 +216,13 @@ class StepController:
     SHRINK_MIN = 0.2              # after a rejected step the step shrinks by a factor in
     SHRINK_MAX = 0.7              #   [SHRINK_MIN, SHRINK_MAX]
     ERROR_EXPONENT = -1.0 / 3.0   # local error ~ h^3
-    WINDOW = 8                    # accepted steps whose error envelope decides a growth
 
-    def __init__(self, h, h_min, tolerance, h_next=0.0, errors=None):
+    def __init__(self, h, h_min, tolerance, h_next=0.0):
         self.h = h
         self.h_min = h_min
         self.tolerance = tolerance
         self.adaptive = tolerance is not None
         self.h_cur = min(h, h_next) if self.adaptive and h_next > 0.0 else h
-        self.errors = np.zeros(self.WINDOW) if errors is None else np.array(errors, dtype=float)
 
     def next_time(self, t, t_end):
         """End of the next step attempt from t, or None when t_end is reached up to round-off."""
@@ -280,19 +267,13 @@ class StepController:
         if not self.adaptive:
             self.h_cur = min(self.h, 2.0 * self.h_cur)
             return
-        e = self.errors
-        e[:-1] = e[1:]
-        h3 = h_try * h_try * h_try
-        e[-1] = err / h3
         h_allow = h_try * self.error_factor(err)
         if h_allow < self.KEEP * self.h_cur:
             self.h_cur = h_allow          # accepted, but near the limit (or a cut step was): shrink
         else:
             # grow by at most GROW_MAX over the step actually tested (a step cut short to land on t_end
-            # proves nothing about longer ones), only as far as the window's largest error allows at this
-            # step, and only by a worthwhile factor; else keep step and LU
-            h_envelope = h_try * self.error_factor(max(err, h3 * float(e[:-1].max())) if e.size > 1 else err)
-            candidate = min(self.h, h_envelope, self.GROW_MAX * h_try)
+            # proves nothing about longer ones), and only by a worthwhile factor; else keep step and LU
+            candidate = min(self.h, h_allow, self.GROW_MAX * h_try)
             if candidate >= self.GROW_MIN * self.h_cur:
                 self.h_cur = candidate
 
@@ -1000,7 +981,7 @@ class GeneralizedAlpha:
             tolerance = float(tolerance)
             if not (np.isfinite(tolerance) and tolerance > 0.0):
                 raise ValueError(f"tolerance must be > 0 m, got {tolerance!r}")
-        ctl = StepController(h, h_min, tolerance, state.h_next, state.errors)
+        ctl = StepController(h, h_min, tolerance, state.h_next)
         stats = AdvanceStats()
         c0 = dict(self._counters)
         t_start = time.perf_counter()
@@ -1055,7 +1036,7 @@ class GeneralizedAlpha:
             stats.min_step = min(stats.min_step, h_try)
             stats.max_step = max(stats.max_step, h_try)
         if ctl.adaptive:
-            state = dataclasses.replace(state, h_next=ctl.h_cur, errors=ctl.errors)
+            state = dataclasses.replace(state, h_next=ctl.h_cur)
         self._fill(stats, c0, t_start)
         return state, stats
 

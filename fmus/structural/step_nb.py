@@ -42,9 +42,7 @@ F_SIZE = 18
 X_Q, X_V, X_A, X_ACC, X_DQ_LAST, X_DQ_PREV = range(6)
 X_ROWS = 6
 S_T, S_H_LAST, S_H_PREV, S_H_NEXT, S_HAS_LAST, S_HAS_PREV, S_HAS_JERK = range(7)
-S_ERRORS = 7                # sv[S_ERRORS:S_ERRORS + WINDOW]: AlphaState.errors, oldest first
-WINDOW = 8
-S_SIZE = S_ERRORS + WINDOW
+S_SIZE = 7
 # ---- the LU cache's scalars, the time buffers' key
 C_VALID, C_H, C_PENDING, C_ALWAYS, C_HAS_FRAME = range(5)
 C_SIZE = 5
@@ -62,7 +60,7 @@ N_SIZE = 8
 R_NONE, R_EXHAUSTED, R_NONFINITE, R_DIVERGES, R_SINGULAR, R_ILLCONDITIONED = range(6)   # ST_REASON
 
 # StepController and GeneralizedAlpha constants (the same values; compiled_advance checks they agree)
-SLACK, SAFETY, GROW_MAX, GROW_MIN, KEEP, SHRINK_MIN, SHRINK_MAX = 1e-9, 0.8, 2.0, 1.25, 0.9, 0.2, 0.7   # WINDOW above
+SLACK, SAFETY, GROW_MAX, GROW_MIN, KEEP, SHRINK_MIN, SHRINK_MAX = 1e-9, 0.8, 2.0, 1.25, 0.9, 0.2, 0.7
 ERROR_EXPONENT = -1.0 / 3.0
 THETA_DIVERGE, ROUNDOFF_FACTOR, NOISE_FACTOR, NOISE_TOL_FRACTION = 2.0, 10.0, 100.0, 1e-2
 EXTRAPOLATE_MIN_DALPHA, ROTATION_NEGLIGIBLE, H_RELATIVE_MATCH = 0.05, 1e-12, 1e-9
@@ -579,21 +577,11 @@ def advance(ip, fp, model, inputs, tb, cache, cst, X, lam_x, jerk, sv, t_end, h,
         if not adaptive:
             h_cur = min(h, 2.0 * h_cur)
         else:
-            h3 = h_try * h_try * h_try
-            e_max = 0.0
-            for i in range(WINDOW - 1):
-                e_i = svc[S_ERRORS + i + 1]
-                svc[S_ERRORS + i] = e_i
-                if e_i > e_max:
-                    e_max = e_i
-            svc[S_ERRORS + WINDOW - 1] = err / h3
             h_allow = h_try * (SAFETY * err ** ERROR_EXPONENT if err > 0.0 else GROW_MAX)
             if h_allow < KEEP * h_cur:
                 h_cur = h_allow
             else:
-                env = max(err, h3 * e_max)         # the window's envelope at this step (StepController)
-                h_env = h_try * (SAFETY * env ** ERROR_EXPONENT if env > 0.0 else GROW_MAX)
-                candidate = min(h, h_env, GROW_MAX * h_try)
+                candidate = min(h, h_allow, GROW_MAX * h_try)
                 if candidate >= GROW_MIN * h_cur:
                     h_cur = candidate
         # the accepted state: Y, lam_y; the step before it becomes the predictor's older history

@@ -13,10 +13,12 @@ count the accepted and rejected sub-steps of a communication step): no step atte
 max_newton_iterations, the mean per attempt stays below NEWTON_MEAN_MAX, and attempts whose Newton iteration
 failed (``newton_failures``; retried with a halved step) are at most NEWTON_FAILURE_MAX of all attempts.
 Attempts rejected for a local error above the adaptive default solver.step_tolerance are the step-size
-controller at work, not a failure of the scheme; their fraction is printed (-s), not bounded.  Where an
-under-resolved mode makes the estimate alternate (0.15-0.7 x tolerance from step to step, seen at H = 0.4 s), a
-controller growing on one step's estimate had growths rejected (0-5.7 % of the attempts here, 2026-12-15); the
-controller now grows on the envelope of the last 8 accepted estimates (StepController, 2026-12-20).
+controller at work, not a failure of the scheme; their fraction is printed (-s), not bounded: the controller
+grows a step by up to 2x on one step's estimate, and where an under-resolved mode makes that estimate
+alternate (0.15-0.7 x tolerance from step to step, seen at H = 0.4 s) some growths are rejected.  Taking the
+smallest of the last three estimates instead cut those rejections from ~400 to 30 in the 10x-steps run but
+cost 11 % more accepted steps and 12 % more Newton iterations on Fig. 7(b), so the optimistic controller stays
+(measured 2026-12-15: 0-5.7 % of the attempts here).
 
 Cost (CI budget <= 4 min CPU for this file): element counts, steps and spans are chosen per test and stated
 in each docstring; measured wall times on the shared 2-core machine are in the docstrings too.
@@ -59,7 +61,7 @@ EI = E_MOD * math.pi * R_TUBE**3 * H_WALL              # N m2 (thin wall)
 
 
 # the measured values below are of scenes/default.toml at its former mesh and tolerance (10 elements, 1e-6 m);
-# the scene now runs 20 elements at 1e-7 m (docs/reference/README.md), which would move nodes and costs
+# the scene now runs 15 elements at 1e-7 m (docs/reference/README.md), which would move nodes and costs
 FORMER_DEFAULT = ("boom.elements=10", "solver.step_tolerance=1e-6")
 
 
