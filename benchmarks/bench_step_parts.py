@@ -5,7 +5,9 @@
 At a deploying, heated state of the section-4 run (free hub at 3 rpm, t = 0.5 s), each piece step_nb.advance
 repeats is called in a compiled loop (no Python between the calls) and timed on the process's CPU clock (best of
 3): the residual (forces, constraint residual, M a and the residual test), an iteration-matrix build (values and
-the equilibrated banded LU, and the values alone), a solve with and without the backward-error check.  With the
+the equilibrated banded LU, and the values alone), the element kernels alone (the elastic, thermal and
+moving-mesh forces of the residual, beam_kernels_nb.beam_forces_into; the element forces with their 24 x 24
+tangents, element_forces), a solve with and without the backward-error check.  With the
 counts per accepted sub-step of the 10 s section-4 run (benchmarks/bench_compiled_step.py prints them: 3.3
 Newton iterations, so 4.3 residuals and 3.3 solves, 0.33 builds, one checked solve per build), their sum
 estimates the sub-step.  Prints figures, asserts nothing.
@@ -81,6 +83,28 @@ def main(argv=None):
         return x
 
     @njit
+    def forces(N, ip, fp, arrays, held, tb, q, v, lam, t):
+        l, inertia = k._at(ip, fp, arrays, held, tb, t)
+        Kg, K0, T8 = tb[0], tb[1], tb[3]
+        f = np.empty(q.size)
+        work = k._residual_work(ip, lam.size)[0]
+        x = 0.0
+        for _ in range(N):
+            k.bk.beam_forces_into(q, v, ip[k.I_OFF], l, Kg, K0, True, inertia, T8, ip[k.I_TIP0], held[1], f, work)
+            x += f[-1]
+        return x
+
+    @njit
+    def tangents(N, ip, fp, arrays, held, tb, q, v, lam, t):
+        l, inertia = k._at(ip, fp, arrays, held, tb, t)
+        Kg, K0 = tb[0], tb[1]
+        A = k._rows(arrays, tb, l)
+        x = 0.0
+        for _ in range(N):
+            x += k.bk.element_forces(q, ip[k.I_OFF], ip[k.I_N], l, Kg, K0, A, arrays[15], True)[1][0, 0, 0]
+        return x
+
+    @njit
     def solves(N, arrays, cache, cst, R, dx, rot, scale, check):
         x = 0.0
         for _ in range(N):
@@ -101,6 +125,8 @@ def main(argv=None):
     r = best(residuals, ip, fp, arrays, held, tb, q, v, a, lam, t, N=20000)
     b = best(builds, ip, fp, arrays, held, tb, cache, cst, q, v, lam, t, 1e-3, N=1000)
     sv = best(values, ip, fp, arrays, held, tb, q, v, lam, t, N=1000)
+    ef = best(forces, ip, fp, arrays, held, tb, q, v, lam, t, N=20000)
+    et = best(tangents, ip, fp, arrays, held, tb, q, v, lam, t, N=1000)
     R = np.random.default_rng(1).standard_normal(q.size + lam.size)
     dx = np.empty_like(R)
     s0 = best(solves, arrays, cache, cst, R, dx, np.eye(3), np.ones(q.size), False, N=20000)
@@ -111,6 +137,8 @@ def main(argv=None):
     print(f"  residual (forces, constraints, M a, test) {r:7.1f}   x {c['residual']} per sub-step = {c['residual'] * r:6.1f}")
     print(f"  iteration matrix and LU                    {b:7.1f}   x {c['build']} = {c['build'] * b:6.1f}"
           f"   (values {sv:.1f}, equilibrated banded LU {b - sv:.1f})")
+    print(f"    of which element forces (beam_forces_into) {ef:.1f}; element forces and tangents "
+          f"(element_forces) {et:.1f}")
     print(f"  solve                                      {s0:7.1f}   x {c['solve']} = {c['solve'] * s0:6.1f}")
     print(f"  backward-error check of a solve            {s1 - s0:7.1f}   x {c['check']} = {c['check'] * (s1 - s0):6.1f}")
     print(f"  estimated sub-step                                      {total:6.1f} us")

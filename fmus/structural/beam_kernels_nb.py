@@ -214,8 +214,9 @@ def beam_forces_into(q, v, off, l, Kg, K0, thermal, inertia, T8, tip0, tip_force
 
 
 @njit(cache=True)
-def _tangents(E, A, sgn, l, K8):
-    """dQ/dq (n, 24, 24) = l sum_r sgn_r Z_r Z_r^T + K8 (x) I3 of every element, Z_r = (A_r (x) I3) q."""
+def _row_products(E, A):
+    """Zall (8 rows, 3 n), row 8 r + a, column 3 j + i: (A_r E_j)[a, i], i.e. Z_r = (A_r (x) I3) q of every row
+    and element in one BLAS product."""
     n = E.shape[0]
     rows = A.shape[0]
     Eb = np.empty((8, 3 * n))
@@ -223,24 +224,63 @@ def _tangents(E, A, sgn, l, K8):
         for b in range(8):
             for i in range(3):
                 Eb[b, 3 * j + i] = E[j, b, i]
-    Zall = np.dot(A.reshape((8 * rows, 8)), Eb)        # row 8 r + a, column 3 j + i: (A_r E_j)[a, i]
-    Z = np.empty((rows, 24))
-    ZW = np.empty((rows, 24))
+    return np.dot(A.reshape((8 * rows, 8)), Eb)
+
+
+@njit(cache=True)
+def _all_positive(sgn):
+    """True if every sgn_r is +1 (a positive semi-definite section stiffness: every section and material the
+    project ships), so that sum_r sgn_r Z_r Z_r^T = Z^T Z."""
+    for r in range(sgn.shape[0]):
+        if sgn[r] != 1.0:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _gauss_newton(Zall, j, sgn, positive, Z, ZW, GN):
+    """GN (24, 24) <- sum_r sgn_r Z_r Z_r^T of element j, without the factor l (Z, ZW (rows, 24) work arrays).
+
+    One BLAS product: Z^T Z if ``positive`` (_all_positive), else ZW^T Z with ZW_r = sgn_r Z_r.  Zall is read
+    as (8 rows, n, 3), so that element j's Z is copied in runs of 3 (Z[r, 3 a + i] = Zall[8 r + a, 3 j + i])."""
+    rows = Z.shape[0]
+    n = Zall.shape[1] // 3
+    Zs = Zall.reshape((8 * rows, n, 3))
+    Z3 = Z.reshape((8 * rows, 3))
+    for ra in range(8 * rows):
+        Z3[ra, 0] = Zs[ra, j, 0]
+        Z3[ra, 1] = Zs[ra, j, 1]
+        Z3[ra, 2] = Zs[ra, j, 2]
+    if positive:
+        np.dot(Z.T, Z, GN)
+    else:
+        for r in range(rows):
+            for p in range(24):
+                ZW[r, p] = sgn[r] * Z[r, p]
+        np.dot(ZW.T, Z, GN)
+
+
+@njit(cache=True)
+def _tangents(E, A, sgn, l, K8):
+    """dQ/dq (n, 24, 24) = l sum_r sgn_r Z_r Z_r^T + K8 (x) I3 of every element, Z_r = (A_r (x) I3) q."""
+    n = E.shape[0]
+    rows = A.shape[0]
+    Zall = _row_products(E, A)
+    positive = _all_positive(sgn)
+    Z, ZW, GN = np.empty((rows, 24)), np.empty((rows, 24)), np.empty((24, 24))
     K = np.empty((n, 24, 24))
     for j in range(n):
-        for r in range(rows):
-            ws = l * sgn[r]
-            for a in range(8):
-                for i in range(3):
-                    z = Zall[8 * r + a, 3 * j + i]
-                    Z[r, 3 * a + i] = z
-                    ZW[r, 3 * a + i] = ws * z
+        _gauss_newton(Zall, j, sgn, positive, Z, ZW, GN)
         Kj = K[j]
-        np.dot(ZW.T, Z, Kj)
         for a in range(8):
-            for b in range(8):
-                for i in range(3):
-                    Kj[3 * a + i, 3 * b + i] += K8[j, a, b]
+            for i in range(3):
+                ai = 3 * a + i
+                for b in range(8):
+                    for i2 in range(3):
+                        x = l * GN[ai, 3 * b + i2]
+                        if i2 == i:
+                            x += K8[j, a, b]
+                        Kj[ai, 3 * b + i2] = x
     return K
 
 
@@ -424,34 +464,38 @@ def saddle_values(q, off, l, Kg, K0, A, sgn, thermal, inertia, M8, T8, cM, cC, c
     (nh, m)) and the Jacobian G twice, summed into ``slot`` in the order of the numpy reference's bincount.
     """
     n = T8.shape[1]
+    rows = A.shape[0]
     E = np.empty((n, 8, 3))
     _local_nodes(q, off, n, E)
     K8 = _elastic_matrices(E, Kg, K0, l)
-    K = _tangents(E, A, sgn, l, K8)
+    Zall = _row_products(E, A)
+    positive = _all_positive(sgn)
+    Z, ZW, GN = np.empty((rows, 24)), np.empty((rows, 24)), np.empty((24, 24))
     data = np.zeros(nnz)
-    S8 = np.empty((8, 8))
     k = 0
+    # one pass per element, summed in the reference's order (entry 3 a + i, 3 b + i2): the block
+    # cK (l GN + K8 (x) I3) + S8 (x) I3, S8 = cM M8 - cK KT8 + cC C8 + cK Kin, goes to its slots as it is formed
+    # (no (n, 24, 24) array, no separate scaling passes)
     for j in range(n):
+        _gauss_newton(Zall, j, sgn, positive, Z, ZW, GN)
         for a in range(8):
-            for b in range(8):
-                s = cM * M8[a, b]
-                if thermal:
-                    s = s - cK * T8[0, j, a, b]
-                if inertia:
-                    s = s + cC * T8[1, j, a, b] + cK * T8[2, j, a, b]
-                S8[a, b] = s
-        Kj = K[j]
-        for ai in range(24):
-            for bj in range(24):
-                Kj[ai, bj] *= cK
-        for a in range(8):
-            for b in range(8):
-                for i in range(3):
-                    Kj[3 * a + i, 3 * b + i] += S8[a, b]
-        for ai in range(24):
-            for bj in range(24):
-                data[slot[k]] += Kj[ai, bj]
-                k += 1
+            for i in range(3):
+                ai = 3 * a + i
+                for b in range(8):
+                    s8 = cM * M8[a, b]
+                    if thermal:
+                        s8 = s8 - cK * T8[0, j, a, b]
+                    if inertia:
+                        s8 = s8 + cC * T8[1, j, a, b] + cK * T8[2, j, a, b]
+                    k8 = K8[j, a, b]
+                    for i2 in range(3):
+                        x = l * GN[ai, 3 * b + i2]
+                        if i2 == i:
+                            x = (x + k8) * cK + s8
+                        else:
+                            x = x * cK
+                        data[slot[k]] += x
+                        k += 1
     for p in range(fixed_mass_values.shape[0]):
         data[slot[k]] += cM * fixed_mass_values[p]
         k += 1
