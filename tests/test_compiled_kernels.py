@@ -85,6 +85,28 @@ def test_element_forces_and_tangent_match_numpy(kernels, section, strain, l):
         assert _rel(K, K_ref) < REL_TOL, (amplitude, _rel(K, K_ref))
 
 
+@pytest.mark.parametrize("signs", ["positive", "mixed"])
+def test_tangent_sum_matches_numpy_for_either_sign_pattern(kernels, signs):
+    """The tangent sum l sum_r sgn_r Z_r Z_r^T + K8 (x) I3 (Eq. 27's dQ/dq) of beam_kernels_nb._tangents, which
+    takes the product Z^T Z when every sgn_r = +1 (all shipped sections) and the signed product otherwise; the
+    "mixed" signs (an indefinite section stiffness, which no shipped material gives) exercise the second branch.
+    Reference: the numpy expression of AncfBeamElements.elastic_forces' tangent on the same random A_r, E, K8."""
+    rng = np.random.default_rng(3)
+    n, rows, l = 4, 42, 0.3
+    A = rng.standard_normal((rows, 8, 8))
+    A = (A + A.transpose(0, 2, 1)).reshape(rows, 64)
+    E = rng.standard_normal((n, 8, 3))
+    E[:, 0] = 0.0                                   # positions from the left node, as _local_nodes gives
+    sgn = np.ones(rows) if signs == "positive" else np.where(rng.random(rows) < 0.3, -1.0, 1.0)
+    K8 = rng.standard_normal((n, 8, 8))
+    K8 = K8 + K8.transpose(0, 2, 1)
+    Z = (A.reshape(-1, 8) @ E).reshape(n, rows, 24)
+    K_ref = (l * Z.transpose(0, 2, 1)) @ (Z * sgn[:, None])
+    K_ref.reshape(n, 8, 3, 8, 3)[:, :, range(3), :, range(3)] += K8
+    K = kernels._tangents(E, A, sgn, l, K8)
+    assert _rel(K, K_ref) < REL_TOL
+
+
 def _problem_pair(cfg):
     """(compiled problem, numpy problem) of one configuration, with the same random inputs held."""
     compiled, reference = BoomStructure(cfg, compiled=True), BoomStructure(cfg, compiled=False)
