@@ -1,16 +1,16 @@
 """What one structural sub-step of the compiled advance is made of: the pieces of step_nb timed one by one.
 
-    .venv/bin/python benchmarks/bench_step_parts.py [--elements 10]
+    .venv/bin/python benchmarks/bench_step_parts.py [--elements 10] [--repeats 3]
 
-At a deploying, heated state of the section-4 run (free hub at 3 rpm, t = 0.5 s), each piece step_nb.advance
-repeats is called in a compiled loop (no Python between the calls) and timed on the process's CPU clock (best of
-3): the residual (forces, constraint residual, M a and the residual test), an iteration-matrix build (values and
-the equilibrated banded LU, and the values alone), the element kernels alone (the elastic, thermal and
-moving-mesh forces of the residual, beam_kernels_nb.beam_forces_into; the element forces with their 24 x 24
-tangents, element_forces), a solve with and without the backward-error check.  With the
-counts per accepted sub-step of the 10 s section-4 run (benchmarks/bench_compiled_step.py prints them: 3.3
-Newton iterations, so 4.3 residuals and 3.3 solves, 0.33 builds, one checked solve per build), their sum
-estimates the sub-step.  Prints figures, asserts nothing.
+At a deploying, heated state of the section-4 run (free hub at 3 rpm, t = 0.5 s), each piece step_nb.advance repeats
+is called in a compiled loop (no Python between the calls) and timed on the process's CPU clock (best of
+``--repeats``, default 3): the residual (forces, constraint residual, M a and the residual test), an
+iteration-matrix build (values and the equilibrated banded LU, and the values alone), the element kernels alone (the
+elastic, thermal and moving-mesh forces of the residual, beam_kernels_nb.beam_forces_into; the element forces with
+their 24x24 tangents, element_forces), a solve with and without the backward-error check. With the counts per
+accepted sub-step of the 10 s section-4 run (benchmarks/bench_compiled_step.py prints them: 3.3 Newton iterations,
+so 4.3 residuals and 3.3 solves, 0.33 builds, one checked solve per build), their sum estimates the sub-step. Prints
+figures, asserts nothing.
 """
 from __future__ import annotations
 
@@ -33,6 +33,7 @@ PER_SUB_STEP = {"residual": 4.3, "build": 0.33, "solve": 3.3, "check": 0.33}   #
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--elements", type=int, default=10)
+    p.add_argument("--repeats", type=int, default=3, help="timed repeats per piece, best kept (more on a busy machine)")
     args = p.parse_args(argv)
     n = args.elements
     model = BoomStructure(StructuralConfig(hub="free", spin_rate=SPIN_3RPM, thermal_loads=True, elements=n))
@@ -116,7 +117,7 @@ def main(argv=None):
     def best(fn, *fn_args, N):
         fn(1, *fn_args)
         times = []
-        for _ in range(3):
+        for _ in range(args.repeats):
             t0 = time.process_time()
             fn(N, *fn_args)
             times.append((time.process_time() - t0) / N)
@@ -133,7 +134,7 @@ def main(argv=None):
     s1 = best(solves, arrays, cache, cst, R, dx, np.eye(3), np.ones(q.size), True, N=20000)
     c = PER_SUB_STEP
     total = c["residual"] * r + c["build"] * b + c["solve"] * s0 + c["check"] * (s1 - s0)
-    print(f"{n} elements, N = {q.size + lam.size} unknowns; CPU us per call (best of 3):")
+    print(f"{n} elements, N = {q.size + lam.size} unknowns; CPU us per call (best of {args.repeats}):")
     print(f"  residual (forces, constraints, M a, test) {r:7.1f}   x {c['residual']} per sub-step = {c['residual'] * r:6.1f}")
     print(f"  iteration matrix and LU                    {b:7.1f}   x {c['build']} = {c['build'] * b:6.1f}"
           f"   (values {sv:.1f}, equilibrated banded LU {b - sv:.1f})")
