@@ -2,11 +2,13 @@
 
 Layout under the cache root (``$BOOMSIM_CACHE``, else ``~/.cache/boomsim``)::
 
-    fmus/<source hash>/n<elements>/BoomStructure.fmu ...   built by build_fmus.build_all
+    fmus/<source hash>/<python tag>/n<elements>/BoomStructure.fmu ...   built by build_fmus.build_all
     unpacked/<sha256 of the .fmu>/                         what fmpy loads (binaries/, resources/)
 
-A user never builds by hand: `built_fmus` builds what is missing for the scene's element count and the
-current kernel sources.  Concurrent runs cannot corrupt either cache: every build or unpack happens in a
+A user never builds by hand: `built_fmus` builds what is missing for the scene's element count, the
+current kernel sources and the running Python (`python_tag`: a built FMU ships that interpreter's bytecode,
+its binary names that libpython, and its ``boomsim_python.json`` that prefix's site-packages, so another
+Python sharing the cache gets its own build).  Concurrent runs cannot corrupt either cache: every build or unpack happens in a
 private temporary folder inside the cache root and is published by one atomic ``os.replace``/``os.rename``
 (same file system), so a reader sees either nothing or a complete file.
 
@@ -27,6 +29,7 @@ import importlib.util
 import os
 import shutil
 import sys
+import sysconfig
 import tempfile
 import zipfile
 from pathlib import Path
@@ -42,6 +45,26 @@ def cache_root() -> Path:
     """The cache folder: ``$BOOMSIM_CACHE`` or ``~/.cache/boomsim``."""
     env = os.environ.get("BOOMSIM_CACHE")
     return Path(env).expanduser() if env else Path.home() / ".cache" / "boomsim"
+
+
+def python_identity() -> dict:
+    """What an FMU built by this interpreter depends on (``build_all`` builds for ``sys.executable``): the
+    implementation and its bytecode tag, the ABI, the platform, the libpython the binary is linked to
+    (``build_fmus.link_libpython``) and the prefix whose site-packages ``boomsim_python.json`` records."""
+    cv = sysconfig.get_config_var
+    return {"implementation": sys.implementation.name, "cache_tag": sys.implementation.cache_tag,
+            "version": "%d.%d" % sys.version_info[:2], "abiflags": getattr(sys, "abiflags", ""),
+            "soabi": cv("SOABI"), "platform": sysconfig.get_platform(), "soname": cv("INSTSONAME"),
+            "libdir": cv("LIBDIR"), "prefix": sys.prefix}
+
+
+def python_tag(identity: dict | None = None) -> str:
+    """Folder name for the builds of one interpreter: ``<cache tag>-<platform>-<hash of python_identity()>``,
+    e.g. ``cpython-311-linux-x86_64-3f2a9c01d4e5``."""
+    identity = python_identity() if identity is None else identity
+    digest = hashlib.sha256(repr(sorted(identity.items())).encode()).hexdigest()[:12]
+    readable = f"{identity.get('cache_tag') or identity.get('implementation')}-{identity.get('platform')}"
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in readable) + f"-{digest}"
 
 
 def load_build_module():
@@ -106,7 +129,7 @@ def built_fmus(names, elements: int, root: Path | None = None) -> dict[str, Path
         raise InputError(f"heating.fmu: unknown built FMU '{unknown[0]}' (known: {', '.join(BUILT_FMUS)})")
     build = load_build_module()
     root = Path(root) if root is not None else cache_root()
-    folder = root / "fmus" / str(build.source_hash())[:HASH_PREFIX] / f"n{int(elements)}"
+    folder = root / "fmus" / str(build.source_hash())[:HASH_PREFIX] / python_tag() / f"n{int(elements)}"
     missing = [n for n in names if not (folder / f"{n}.fmu").is_file()]
     if missing:
         try:

@@ -729,7 +729,7 @@ def test_real_fmus_heating_off_and_one_way(real_fmus):
 @pytest.mark.integration
 def test_fmu_cache_reuses_builds(real_fmus):
     """A second request for the same element count and sources builds nothing: same files, same mtimes,
-    under fmus/<source hash prefix>/n<elements>/.  (Skipped if the sources change during the test,
+    under fmus/<source hash prefix>/<python tag>/n<elements>/.  (Skipped if the sources change during the test,
     which only happens while developers edit the kernels: then a rebuild is the right answer.)"""
     from orchestrator import fmu_cache
     root, paths = real_fmus
@@ -743,7 +743,8 @@ def test_fmu_cache_reuses_builds(real_fmus):
     assert again == first
     assert {n: p.stat().st_mtime_ns for n, p in again.items()} == before
     prefix = digest[:fmu_cache.HASH_PREFIX]
-    assert all(p.parent == root / "fmus" / prefix / f"n{INTEGRATION_ELEMENTS}" for p in again.values())
+    tag = fmu_cache.python_tag()
+    assert all(p.parent == root / "fmus" / prefix / tag / f"n{INTEGRATION_ELEMENTS}" for p in again.values())
 
 
 # ------------------------------------------------------------------------------------------------
@@ -836,10 +837,51 @@ def test_concurrent_builds_publish_complete_files(tmp_path, monkeypatch):
     assert len(results) == 4 and all(r == results[0] for r in results)
     for p in results[0].values():
         assert p.read_bytes() == chunk * chunks
-        assert p.parent == root / "fmus" / ("ab" * 8) / "n3"
+        assert p.parent == root / "fmus" / ("ab" * 8) / fmu_cache.python_tag() / "n3"
     assert 1 <= len(calls) <= 4
     assert not [p for p in root.iterdir() if p.name.startswith(".build-")]
     assert fmu_cache.built_fmus(names, 3, root) == results[0] and len(calls) <= 4
+
+
+def test_fmu_cache_keys_builds_by_interpreter(tmp_path, monkeypatch):
+    """A built FMU carries its interpreter (bytecode of that version, its libpython in the binary, its
+    site-packages in boomsim_python.json): another Python sharing BOOMSIM_CACHE must get its own build.
+    With python_identity monkeypatched, a second interpreter (another version, implementation, ABI,
+    platform or prefix) builds into another folder; the same identity again reuses the first build."""
+    import sys
+    from types import SimpleNamespace
+    from orchestrator import fmu_cache
+    calls = []
+
+    def build_all(elements, out_dir, only):
+        calls.append(fmu_cache.python_identity()["version"])
+        out = {}
+        for name in only:
+            out[name] = Path(out_dir) / f"{name}.fmu"
+            out[name].write_bytes(f"built by {calls[-1]}".encode())
+        return out
+
+    monkeypatch.setitem(sys.modules, "build_fmus",
+                        SimpleNamespace(build_all=build_all, source_hash=lambda: "ef" * 32, __file__="stub"))
+    here = fmu_cache.python_identity()
+    assert here["version"] == "%d.%d" % sys.version_info[:2] and here["cache_tag"] == sys.implementation.cache_tag
+    root = tmp_path / "cache"
+    first = fmu_cache.built_fmus(["BoomStructure"], 3, root)["BoomStructure"]
+    assert first.parent.parent.name == fmu_cache.python_tag(here) and len(calls) == 1
+    others = [dict(here, version="3.99", cache_tag="cpython-399", soname="libpython3.99.so.1.0"),
+              dict(here, implementation="pypy", cache_tag="pypy311"), dict(here, abiflags="t"),
+              dict(here, platform="macosx-14.0-arm64"), dict(here, prefix="/opt/another-venv")]
+    folders = {first.parent}
+    for i, other in enumerate(others, 2):
+        monkeypatch.setattr(fmu_cache, "python_identity", lambda other=other: other)
+        path = fmu_cache.built_fmus(["BoomStructure"], 3, root)["BoomStructure"]
+        assert len(calls) == i and path.parent not in folders, other
+        folders.add(path.parent)
+        assert fmu_cache.built_fmus(["BoomStructure"], 3, root)["BoomStructure"] == path and len(calls) == i
+    monkeypatch.setattr(fmu_cache, "python_identity", lambda: dict(here))
+    assert fmu_cache.built_fmus(["BoomStructure"], 3, root)["BoomStructure"] == first
+    assert len(calls) == len(others) + 1 and first.read_bytes() == f"built by {here['version']}".encode()
+    assert fmu_cache.python_tag(dict(here)) == fmu_cache.python_tag(here)
 
 
 @pytest.mark.integration
@@ -881,7 +923,7 @@ def test_a_failing_build_is_reported_in_one_line(tmp_path, monkeypatch):
                         SimpleNamespace(build_all=build_all, source_hash=lambda: "cd" * 32, __file__="stub"))
     with pytest.raises(BuildError, match=r"building BoomStructure for 4 elements failed: ValueError: bad kernel"):
         fmu_cache.built_fmus(["BoomStructure"], 4, tmp_path / "c")
-    assert not list((tmp_path / "c" / "fmus" / ("cd" * 8) / "n4").iterdir())
+    assert not list((tmp_path / "c" / "fmus" / ("cd" * 8) / fmu_cache.python_tag() / "n4").iterdir())
 
 
 def test_pythonfmu_exit_hook_is_safe_mid_process(tmp_path, toys):
