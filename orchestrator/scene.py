@@ -51,8 +51,9 @@ BENDING_STRAINS = TABLE["boom.bending_strain"].choices
 # Limits that keep every accepted scene at a bounded cost (exit 2 naming the key instead of a run that never ends).
 MAX_ELEMENTS = int(TABLE["boom.elements"].maximum)          # why: the row's description
 MAX_STEPS = 10_000_000          # communication steps per run: 1e5 s at 0.01 s; results stream, memory stays flat
-MAX_WORK_PER_DO_STEP = 100_000  # = fmus.fmu_support.MAX_WORK_PER_DO_STEP: structural steps of solver.time_step
-                                # (and thermal sub-steps of solver.thermal_max_step) one communication step may need
+MAX_WORK_PER_DO_STEP = 100_000  # = fmus.fmu_support.MAX_WORK_PER_DO_STEP (a test holds them equal): structural steps
+                                # of solver.time_step (and thermal sub-steps of solver.thermal_max_step) one
+                                # communication step may need
 HUB_MASS_MIN = TABLE["hub.mass"].minimum                    # kg (why: the row's description)
 SOLAR_FLUX_MAX = TABLE["heating.solar_flux"].maximum        # W/m2 (why: the row's description)
 

@@ -298,3 +298,26 @@ def test_schema_defaults_pass_their_own_checks():
         for key, spec in keys.items():
             assert isinstance(spec.default, spec.type), f"{section}.{key}"
             assert spec.check is None or spec.check(spec.default), f"{section}.{key}"
+
+
+def test_work_budget_limit_is_the_fmus_own(tmp_path):
+    """The scene's per-communication-step work limit is the FMUs' (fmus/fmu_support.py refuses such a do_step
+    with fmi2Discard): the orchestrator knows the FMUs only through their modelDescription, so it keeps its
+    own copy of the number, and this test holds the two together.  Both draw the line at the same H / h:
+    the scene check (H / h > limit) and the FMU's (_work_budget: ceil(H / h) > limit) accept H = limit * h
+    and refuse the next step length up."""
+    from fmus import fmu_support
+    from orchestrator import scene as scene_module
+    limit = fmu_support.MAX_WORK_PER_DO_STEP
+    assert scene_module.MAX_WORK_PER_DO_STEP == limit
+    h = 0.5                                     # s; limit * h and the next double up are exact binary values
+    fmu = SimpleNamespace(_par={"solver.time_step": h})
+    for H, refused in ((limit * h, False), (math.nextafter(limit * h, math.inf), True)):
+        text = f"[run]\nend_time = {H!r}\ncommunication_step = {H!r}\n[solver]\ntime_step = {h!r}"
+        if refused:
+            with pytest.raises(SceneError, match=rf"needs more than {limit} steps of solver.time_step"):
+                scene_from(tmp_path, text)
+        else:
+            assert scene_from(tmp_path, text)["run.communication_step"] == H
+        key, step, needed, _ = fmu_support.BoomFmuBase._work_budget(fmu, H)
+        assert (key, step) == ("solver.time_step", h) and (needed > limit) == refused, (H, needed)
