@@ -183,9 +183,11 @@ def test_run_writes_results_scene_name_quietly_without_matplotlib(tmp_path, fmus
 
 
 def test_program_end_runs_atexit_and_flushes_output(tmp_path, fmus):
-    """`boomsim` (cli.entry, also `python -m orchestrator`) ends the process without the interpreter's teardown:
-    the exit status is main's, stdout arrives whole through a pipe, atexit handlers run (after the command),
-    and a run's files are complete."""
+    """`boomsim` (cli.entry, also `python -m orchestrator`) ends with the interpreter's ordinary exit after
+    gc.freeze(): the exit status is main's, stdout arrives whole through a pipe, atexit handlers registered
+    before the command run after it, and a run's files are complete. Three runs of the (pythonfmu) toy FMUs
+    all exit 0: pythonfmu 0.7.0's exit-time double free (docs/fmus.md) does not abort the ordinary exit, which
+    fmi_host._release_pythonfmu_state prevents (it aborted 5 of 12 plain fmpy scripts)."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
     code = ("import atexit, sys; atexit.register(print, 'atexit ran'); sys.argv = ['boomsim'] + sys.argv[1:]; "
             "from orchestrator.cli import entry; entry(); print('not reached')")
@@ -199,11 +201,12 @@ def test_program_end_runs_atexit_and_flushes_output(tmp_path, fmus):
     assert proc.returncode == 2 and "x.fmu: no such FMU file" in proc.stderr
     assert proc.stdout.strip() == "atexit ran"
     scene = scene_file(tmp_path, fmus["s"], fmus["t"], name="ended")
-    proc = boomsim("run", scene, "--out", tmp_path / "ended")
-    assert proc.returncode == 0, proc.stderr
-    res = Results.load(tmp_path / "ended")
-    assert len(res.time) == 21 and res.time[-1] == 1.0
-    assert res.info["status"] == "completed"
+    for i in range(3):
+        proc = boomsim("run", scene, "--out", tmp_path / f"ended{i}")
+        assert proc.returncode == 0, proc.stderr
+        res = Results.load(tmp_path / f"ended{i}")
+        assert len(res.time) == 21 and res.time[-1] == 1.0
+        assert res.info["status"] == "completed"
 
 
 def test_progress_bar_on_a_terminal(tmp_path, fmus):
