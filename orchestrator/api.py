@@ -90,7 +90,8 @@ def simulate(scene: Scene | str | os.PathLike = "default",
         ``"key=value"`` strings (as ``boomsim run --set``).
     out : path, optional
         Folder for ``results.csv`` (streamed as the run goes) and ``run.json``; by default nothing is
-        written and the results stay in memory.
+        written and the results stay in memory (8 bytes per recorded value, lost on Ctrl-C): give ``out``
+        for long runs.
     progress : callable(t, end_time), optional
         Called after every communication step with the time reached [s].
     cache : path, optional

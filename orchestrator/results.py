@@ -125,6 +125,7 @@ class Recorder:
         self.columns = list(columns)
         self.rows = 0
         self._blocks: list[np.ndarray] = []
+        self._whole: np.ndarray | None = None     # the rows as one array, once `results` has gathered them
         # bytes %-formatting gives the same digits as str's; the file is written unbuffered, one write per row
         self._fmt = (",".join([ROW_FORMAT] * len(self.columns)) + "\n").encode("ascii")
         self._file = None
@@ -172,8 +173,17 @@ class Recorder:
         """The rows recorded so far as a `Results` (read from results.csv when there is one)."""
         if self.path is not None:
             return Results(self.columns, None, info, out_dir)
-        data = np.concatenate(self._blocks)[: self.rows] if self._blocks else np.empty((0, len(self.columns)))
-        return Results(self.columns, data, info, out_dir)
+        # one block at a time into the result, each released once copied: the peak is the rows once plus one block
+        # (np.concatenate held every row twice, at the end of a long run the likeliest MemoryError). It ends the
+        # recording: no row is appended after it.
+        if self._whole is None:
+            data = np.empty((self.rows, len(self.columns)))
+            for i in range(len(self._blocks)):
+                part = data[i * self.CHUNK:(i + 1) * self.CHUNK]
+                part[:] = self._blocks[i][: len(part)]
+                self._blocks[i] = None
+            self._blocks, self._whole = [], data
+        return Results(self.columns, self._whole, info, out_dir)
 
 
 class OutputError(InputError):

@@ -958,3 +958,22 @@ def test_scheme_table_and_run_record_timer():
         with rec.timed("structural", "fmu_state"):
             raise RuntimeError("inside the FMI call")
     assert rec.current["role"] == "structural" and rec.fmu_state["structural"] > 0.0
+
+
+@pytest.mark.parametrize("rows", [0, 1, 4095, 4096, 4097, 3 * 4096 + 17])
+def test_in_memory_rows_are_gathered_whole_and_in_order(rows):
+    """A run without a folder keeps its rows in blocks of Recorder.CHUNK and gathers them into one array at the
+    end, block by block, releasing each (peak memory measured in the commit message). Every row comes back,
+    in order and bit for bit, across block boundaries; asking twice gives the same rows; no block is left."""
+    from orchestrator.results import Recorder
+    assert Recorder.CHUNK == 4096                  # the parametrised row counts sit on its boundaries
+    columns = ["time", "a", "b"]
+    rec = Recorder(columns)
+    expected = np.column_stack([np.arange(rows) * 0.01, np.sqrt(np.arange(rows)), -np.arange(rows) / 3.0])
+    for r in expected:
+        rec.append(r)
+    res = rec.results({"status": "completed"}, None)
+    assert res.data.shape == (rows, 3) and np.array_equal(res.data, expected)
+    assert np.array_equal(res["b"], expected[:, 2]) and res.info["status"] == "completed"
+    assert rec._blocks == []
+    assert np.array_equal(rec.results({}, None).data, expected)
