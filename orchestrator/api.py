@@ -90,8 +90,7 @@ def simulate(scene: Scene | str | os.PathLike = "default",
         ``"key=value"`` strings (as ``boomsim run --set``).
     out : path, optional
         Folder for ``results.csv`` (streamed as the run goes) and ``run.json``; by default nothing is
-        written and the results stay in memory (8 bytes per recorded value, lost on Ctrl-C): give ``out``
-        for long runs.
+        written and the results stay in memory (8 bytes per recorded value): give ``out`` for long runs.
     progress : callable(t, end_time), optional
         Called after every communication step with the time reached [s].
     cache : path, optional
@@ -114,6 +113,8 @@ def simulate(scene: Scene | str | os.PathLike = "default",
         ``boomsim`` prints for the same input.
     SimulationError
         An FMU failed mid-run; ``exc.results`` holds the columns up to then.
+    KeyboardInterrupt
+        Ctrl-C (or ``progress`` raising it) mid-run; ``exc.results`` holds the columns up to then.
     """
     from . import master
     return master.run(resolve_scene(scene, overrides, **keywords), out, progress=progress, cache=cache)

@@ -213,7 +213,8 @@ class RunRecord:
         if isinstance(exc, FMICallException):
             self._fmi_failed(exc)
         if isinstance(exc, KeyboardInterrupt):
-            self.end("interrupted", {"time": t, "role": None, "message": "interrupted"})
+            # the rows so far ride on the exception (as on SimulationError): without --out they exist nowhere else
+            exc.results = self.end("interrupted", {"time": t, "role": None, "message": "interrupted"})
             raise exc
         self.end("failed", {"time": t, "role": role, "message": f"{type(exc).__name__}: {exc}",
                             "traceback": traceback.format_exc()})
@@ -234,8 +235,9 @@ class RunRecord:
             raise SimulationError(f"{p.label} failed to initialise ({exc.function}): {reason}",
                                   time=0.0, role=p.role, fmu_log=p.messages(1)) from None
         if reason.startswith("KeyboardInterrupt"):      # Ctrl-C landed inside the FMU's Python code
-            self.end("interrupted", {"time": t, "role": p.role, "message": "interrupted"})
-            raise KeyboardInterrupt from None
+            stop = KeyboardInterrupt()
+            stop.results = self.end("interrupted", {"time": t, "role": p.role, "message": "interrupted"})
+            raise stop from None
         msg = f"{p.label} failed at t = {t:.6g} s ({exc.function}): {reason}"
         res = self.end("failed", {"time": t, "role": p.role, "function": exc.function,
                                   "message": reason, "fmu_log": p.messages(1)[-20:]})

@@ -977,3 +977,19 @@ def test_in_memory_rows_are_gathered_whole_and_in_order(rows):
     assert np.array_equal(res["b"], expected[:, 2]) and res.info["status"] == "completed"
     assert rec._blocks == []
     assert np.array_equal(rec.results({}, None).data, expected)
+
+
+def test_interrupted_in_memory_run_keeps_its_rows(tmp_path, toys):
+    """A run without a folder interrupted mid-way (Ctrl-C, here the progress callback raising KeyboardInterrupt
+    after 7 of 20 steps) loses no row: the KeyboardInterrupt carries the rows recorded so far as exc.results
+    (the start row and 7 steps, times 0..0.35 s at 0.05 s), status "interrupted"."""
+    def stop(t, end):
+        if t >= 0.35 - 1e-12:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt) as caught:
+        master.run(toy_scene(tmp_path, toys["s"], toys["t"]), progress=stop)
+    res = caught.value.results
+    assert res.info["status"] == "interrupted"
+    assert np.allclose(res.time, np.arange(8) * 0.05, rtol=0, atol=1e-12) and len(res.columns) > 1
+    assert np.all(np.isfinite(res.data))
