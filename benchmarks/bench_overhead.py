@@ -33,8 +33,8 @@ child's import of the CLI and master modules done; includes this script's own fe
 ``setup`` (run.json, wall: FMU lookup, modelDescription, instantiation, start values, initialisation, opening
 the files; split by wrapping ``master._prepare``, ``Participant.instantiate`` and fmpy's
 ``exitInitializationMode``), ``exit`` (from the child's ``main`` returning, i.e. its first atexit handler, to
-the process end as the parent sees it: the other atexit handlers and the interpreter's teardown, cheaper after
-``cli.entry``'s ``gc.freeze()``; older trees: its ``os._exit``), and ``process wall - run.json total`` (all of
+the process end as the parent sees it: the other atexit handlers and ``cli.entry``'s ``os._exit``, or the
+interpreter's teardown after ``gc.freeze()`` where it takes the ordinary exit), and ``process wall - run.json total`` (all of
 the process outside ``master.run``).
 
 Usage (BOOMSIM_CACHE and BOOMSIM_JIT_CACHE as for any run)::

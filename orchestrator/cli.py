@@ -483,15 +483,27 @@ def main(argv=None) -> int:
 def entry() -> None:
     """The ``boomsim`` program (console script and ``python -m orchestrator``): `main`, then the process ends.
 
-    The end is the interpreter's ordinary one: every atexit handler runs in its order (among them the release of
-    pythonfmu's state in `fmi_host`, which keeps pythonfmu 0.7.0's exit-time double free from aborting the
-    process), stdout and stderr are flushed, other threads are joined. Before it, ``gc.freeze()`` moves every
-    object alive into the permanent generation, so the exit's garbage collections skip numba's, scipy's and the
-    FMUs' modules: that was most of the teardown's cost (from main's return to the process gone, a 0.1 s run of
-    the 4-element heated cantilever: 465 ms without, 81 ms with; ``os._exit`` after running the handlers through
-    the private ``atexit._run_exitfuncs``, as before, 13 ms).
+    The end skips the interpreter's teardown, which after a run costs 0.2-0.4 s (freeing numba's, scipy's and the
+    FMUs' modules object by object) and serves no purpose in a process that ends: the atexit handlers run in their
+    order (among them the release of pythonfmu's state in `fmi_host`), stdout and stderr are flushed, and every
+    file of the run was closed by the run itself; then ``os._exit``.  Running the handlers early takes CPython's
+    ``atexit._run_exitfuncs`` (no public API does it).  Where that is missing, other threads are still alive, or
+    flushing fails, the ordinary exit is taken after ``gc.freeze()``, which spares its garbage collections the
+    modules.  From main's return to the process gone, a 0.1 s run of the 4-element heated cantilever: ordinary exit
+    465 ms, with gc.freeze 81 ms, the handlers and os._exit 13 ms (median of 8 alternating).
     """
+    import atexit
     import gc
+    import threading
     code = main()
-    gc.freeze()
-    raise SystemExit(code)
+    run_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if run_handlers is None or threading.active_count() > 1:
+        gc.freeze()
+        raise SystemExit(code)
+    run_handlers()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        raise SystemExit(code) from None
+    os._exit(code if isinstance(code, int) and 0 <= code <= 255 else 1)

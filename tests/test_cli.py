@@ -183,19 +183,21 @@ def test_run_writes_results_scene_name_quietly_without_matplotlib(tmp_path, fmus
 
 
 def test_program_end_runs_atexit_and_flushes_output(tmp_path, fmus):
-    """`boomsim` (cli.entry, also `python -m orchestrator`) ends with the interpreter's ordinary exit after
-    gc.freeze(): the exit status is main's, stdout arrives whole through a pipe, atexit handlers registered
-    before the command run after it, and a run's files are complete. Three runs of the (pythonfmu) toy FMUs
-    all exit 0: pythonfmu 0.7.0's exit-time double free (docs/fmus.md) does not abort the ordinary exit, which
+    """`boomsim` (cli.entry, also `python -m orchestrator`) ends without the interpreter's teardown, or, where
+    CPython's atexit._run_exitfuncs is missing, with the ordinary exit after gc.freeze(): either way the exit
+    status is main's, stdout arrives whole through a pipe, atexit handlers registered before the command run
+    after it, and a run's files are complete. Three runs of the (pythonfmu) toy FMUs all exit 0: pythonfmu
+    0.7.0's exit-time double free (docs/fmus.md) does not abort the process, which
     fmi_host._release_pythonfmu_state prevents (it aborted 5 of 12 plain fmpy scripts)."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
     code = ("import atexit, sys; atexit.register(print, 'atexit ran'); sys.argv = ['boomsim'] + sys.argv[1:]; "
             "from orchestrator.cli import entry; entry(); print('not reached')")
-    proc = subprocess.run([sys.executable, "-c", code, "inspect", str(fmus["t"])], env=env,
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    assert "outputs (10):" in proc.stdout and proc.stdout.rstrip().endswith("atexit ran")
-    assert "not reached" not in proc.stdout
+    for variant in (code, "import atexit; del atexit._run_exitfuncs; " + code):
+        proc = subprocess.run([sys.executable, "-c", variant, "inspect", str(fmus["t"])], env=env,
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        assert "outputs (10):" in proc.stdout and proc.stdout.rstrip().endswith("atexit ran")
+        assert "not reached" not in proc.stdout
     proc = subprocess.run([sys.executable, "-c", code, "inspect", str(tmp_path / "x.fmu")], env=env,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "x.fmu: no such FMU file" in proc.stderr
