@@ -74,9 +74,19 @@ def _sources(group, folder: Path) -> tuple[list[Path], str]:
     return sources, h.hexdigest()[:16]
 
 
+def _package_name(sources: list[Path], digest: str) -> str:
+    """The import name of a group's package: ``boomsim_jit_<first>_<digest>``."""
+    return f"boomsim_jit_{sources[0].stem}_{digest}"
+
+
 def _package_path(sources: list[Path], digest: str) -> Path:
     """Where the cache copy of a group lives: ``jit/<first>-<digest>/boomsim_jit_<first>_<digest>/``."""
-    return cache_root() / "jit" / f"{sources[0].stem}-{digest}" / f"boomsim_jit_{sources[0].stem}_{digest}"
+    return cache_root() / "jit" / f"{sources[0].stem}-{digest}" / _package_name(sources, digest)
+
+
+def _disabled() -> bool:
+    """True if ``BOOMSIM_NUMBA=0`` asks for the numpy kernels."""
+    return os.environ.get(DISABLE_VARIABLE, "1").strip() == "0"
 
 
 def _stable_copy(sources: list[Path], digest: str) -> Path | None:
@@ -139,7 +149,7 @@ def load(name: str, announce=None, expected_seconds: float | None = None, label:
         raise ValueError(f"{name!r} is not in its group {group!r}")
     if name in _LOADED:
         return _LOADED[name]
-    if os.environ.get(DISABLE_VARIABLE, "1").strip() == "0":
+    if _disabled():
         results = {m: Loaded(None, message=f"{DISABLE_VARIABLE}=0: the numpy kernels are used") for m in group}
     else:
         results = _import(group, announce, expected_seconds, label or f"{name} kernel", Path(folder or HERE))
@@ -162,7 +172,7 @@ def pending(name: str, expected_seconds: float | None = None, label: str | None 
     host only when the call that logged them returns, so a line logged by ``load`` itself arrives after the
     compile."""
     group = tuple(group) if group else (name,)
-    if name in _LOADED or os.environ.get(DISABLE_VARIABLE, "1").strip() == "0":
+    if name in _LOADED or _disabled():
         return None
     try:
         import importlib.util
@@ -194,7 +204,7 @@ def _import(group, announce, expected_seconds, label, folder) -> dict[str, Loade
     if compiled_now and announce is not None:
         announce(_announcement(label, expected_seconds))
     start = time.perf_counter()
-    pkg_name = f"boomsim_jit_{sources[0].stem}_{digest}"
+    pkg_name = _package_name(sources, digest)
     try:
         if pkg_name not in sys.modules:
             # a package whose modules are the copies (or, the cache not writable, the sources themselves)
