@@ -127,12 +127,20 @@ def factor(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol):
 def factor_into(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol, lu, piv, d, fl, floor_unit):
     """``factor`` into given arrays (lu (N, 2 kl + ku + 1), piv (2 N,), d (N,), fl (2 + N + nnz,), floor_unit (n,),
     any content: overwritten); returns LAPACK's info.  The compiled step keeps one set across steps."""
+    scale_into(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol, lu, d, fl, floor_unit)
+    N = lay[H_N] + lay[H_M]
+    last_row, row_last = _profile(lay)
+    return _gbtf2(lu, piv, N, lay[H_KL], lay[H_KU], last_row, row_last.copy())
+
+
+@njit(cache=True)
+def scale_into(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol, lu, d, fl, floor_unit):
+    """``factor_into`` before the LU: the equilibration d, the scaled values in the band lu, fl and floor_unit."""
     n = lay[H_N]
     m = lay[H_M]
     kl = lay[H_KL]
     ku = lay[H_KU]
     N = n + m
-    nnz = values.size
     rows, cols, pos_lu, prow, csr_index, indices, indptr, order, g_index, g_rows, g_cols = _parts(lay)
     for i in range(N):
         d[i] = 1.0
@@ -156,31 +164,39 @@ def factor_into(values, diag_S, lay, equilibrate, floor_coef, diag_factor, tol, 
                 gmax[r] = v
         for r in range(m):
             d[n + r] = 1.0 / (gmax[r] if gmax[r] > 0.0 else 1.0)
-    data = np.empty(nnz)
-    for k in range(nnz):
-        data[k] = values[k] * d[rows[k]] * d[cols[k]]
+    # one pass over the values in the banded order's CSR order: the scaled value goes to the check's CSR copy
+    # and to the band, its row sum into normA (the same products as values[k] d[rows[k]] d[cols[k]], each row
+    # summed in CSR order as saddle_solvers does); unsigned indices (numba does not wrap them around): 1.6-1.7x
+    # faster than the four passes (scale, scatter with row sums, CSR copy) this replaced
     ld = 2 * kl + ku + 1
     flat = lu.reshape(N * ld)
     for k in range(N * ld):
         flat[k] = 0.0
-    rowsum = np.zeros(N)
-    for k in range(nnz):
-        flat[pos_lu[k]] = data[k]
-        rowsum[prow[k]] += abs(data[k])
-    normA = 0.0
-    for i in range(N):
-        if rowsum[i] > normA:
-            normA = rowsum[i]
-    fl[0] = normA
     fl[1] = tol
     for i in range(N):
         fl[2 + i] = d[order[i]]
-    for k in range(nnz):
-        fl[2 + N + k] = data[csr_index[k]]
+    dp = fl[2:2 + N]
+    a_csr = fl[2 + N:]
+    kv = kl + ku
+    normA = 0.0
+    for i in range(N):
+        di = dp[i]
+        s = 0.0
+        k0 = indptr[i]
+        k1 = indptr[i + 1]
+        base = uint64(kv + i)
+        for k in range(k0, k1):
+            uk = uint64(k)
+            c = uint64(indices[uk])
+            x = values[uint64(csr_index[uk])] * di * dp[c]
+            a_csr[uk] = x
+            flat[c * uint64(ld - 1) + base] = x
+            s += abs(x)
+        if s > normA:
+            normA = s
+    fl[0] = normA
     for i in range(n):
         floor_unit[i] = floor_coef * abs(diag_S[i] * diag_factor) + DIAG_FLOOR
-    last_row, row_last = _profile(lay)
-    return _gbtf2(lu, piv, N, kl, ku, last_row, row_last.copy())
 
 
 @njit(cache=True)

@@ -177,7 +177,9 @@ class _BandedFactorization:
             ab = np.zeros(layout.ld_lu * N)
             ab[layout.pos_lu] = data
             self.A = sp.csr_matrix((data[layout.csr_index], layout.csr_indices, layout.csr_indptr), shape=(N, N))
-            self.normA = float(np.bincount(layout.prow, weights=np.abs(data), minlength=N).max()) if N else 0.0
+            # row sums in CSR order, as the compiled scale_into adds them (bit for bit the same normA)
+            self.normA = float(np.bincount(layout.prow[layout.csr_index], weights=np.abs(data[layout.csr_index]),
+                                           minlength=N).max()) if N else 0.0
             self.dp = d[layout.order]                     # scaling in the banded order
             self.lu, self.piv, info = _dgbtrf(ab.reshape((layout.ld_lu, N), order="F"), kl, ku, overwrite_ab=1)
         if info > 0:
