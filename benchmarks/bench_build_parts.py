@@ -8,8 +8,8 @@ ringing, h = its last accepted sub-step; ``cantilever``: benchmarks/bench_exudyn
 clamped, fixed 0.1 s steps, at t = 1 s), the pieces of step_nb._build and of a solve are called in compiled
 loops and timed on the process's CPU clock, best of ``--repeats``:
 
-  values     beam_kernels_nb.saddle_values: the element tangents, mass, inertia and constraint blocks summed
-             into the saddle pattern's values
+  values     beam_kernels_nb.saddle_values as _build calls it (with pair_matrices at l): the element tangents,
+             mass, inertia and constraint blocks summed into the saddle pattern's values
   scale      saddle_lu_nb.scale_into: the symmetric equilibration, the scatter into the band, the CSR copy for
              the backward-error check
   LU         saddle_lu_nb.factor_into minus scale (the banded LU with partial pivoting, _gbtf2)
@@ -84,8 +84,11 @@ def scene_state(scene, n):
     return model, state.alpha, 0.1
 
 
-def _loops(k, lu_mod, bk_mod):
-    """Compiled loops over the pieces, with the given saddle_lu / beam_kernels modules for factor and values."""
+def _loops(k, lu_mod, bk_mod, arrays):
+    """Compiled loops over the pieces, with the given saddle_lu / beam_kernels modules for factor and values (the
+    values as step_nb._build forms them: from the pair matrices at l where the module has them)."""
+    pairs = hasattr(bk_mod, "pair_parts")
+    parts = bk_mod.pair_parts(arrays[7], arrays[15]) if pairs else np.zeros((1, 7, 252))
 
     @njit
     def values(N, ip, fp, arrays, held, tb, q, lam, t, h):
@@ -101,11 +104,19 @@ def _loops(k, lu_mod, bk_mod):
         x = 0.0
         vals = np.empty(0)
         diag = np.empty(0)
+        Pt = np.empty((7, 252))
         for _ in range(N):
-            vals, diag = bk_mod.saddle_values(q, off, l, Kg, K0, A, arrays[15], ip[k.I_THERMAL] != 0, inertia, M8,
-                                              T8, cM, cC, s, qh, off, lam, arrays[10], arrays[11], arrays[12],
-                                              arrays[13], arrays[16], ip[k.I_WIDTH], arrays[17], arrays[18],
-                                              arrays[19], ip[k.I_NNZ], arrays[20])
+            if pairs:
+                bk_mod.pair_matrices(parts, l, Pt)
+                vals, diag = bk_mod.saddle_values(q, off, l, Kg, K0, A, arrays[15], ip[k.I_THERMAL] != 0, inertia,
+                                                  M8, T8, cM, cC, s, qh, off, lam, arrays[10], arrays[11],
+                                                  arrays[12], arrays[13], arrays[16], ip[k.I_WIDTH], arrays[17],
+                                                  arrays[18], arrays[19], ip[k.I_NNZ], arrays[20], Pt)
+            else:
+                vals, diag = bk_mod.saddle_values(q, off, l, Kg, K0, A, arrays[15], ip[k.I_THERMAL] != 0, inertia,
+                                                  M8, T8, cM, cC, s, qh, off, lam, arrays[10], arrays[11],
+                                                  arrays[12], arrays[13], arrays[16], ip[k.I_WIDTH], arrays[17],
+                                                  arrays[18], arrays[19], ip[k.I_NNZ], arrays[20])
             x += diag[0]
         return x, vals, diag
 
@@ -166,7 +177,7 @@ def main(argv=None):
         held = sa._inputs()
         lay = arrays[21]
         q, v, lam, t = st.q.copy(), st.v.copy(), st.lam.copy(), st.t
-        values, scale, factor = _loops(k, k.lu, k.bk)
+        values, scale, factor = _loops(k, k.lu, k.bk, arrays)
 
         @njit
         def builds(N, ip, fp, arrays, held, tb, cache, cst, q, v, lam, t, h):
@@ -200,7 +211,7 @@ def main(argv=None):
         if args.old_lu or args.old_bk:
             lu_old = _module(args.old_lu, "lu_") if args.old_lu else k.lu
             bk_old = _module(args.old_bk, "bk_") if args.old_bk else k.bk
-            v_old, s_old, f_old = _loops(k, lu_old, bk_old)
+            v_old, s_old, f_old = _loops(k, lu_old, bk_old, arrays)
             res = {}
             outs = {}
             for tag, (vf, ff) in (("old", (v_old, f_old)), ("new", (values, factor))):

@@ -167,6 +167,45 @@ def test_problem_side_matches_numpy(kernels, section, strain, hub, deployment, t
         S_ref, diag_ref = pn.saddle_values(q, v, lam, t, cM, cC, cK)
         assert _rel(S, S_ref) < REL_TOL
         assert _rel(diag, diag_ref) < REL_TOL
+        # the compiled step's route to the same values: the Gauss-Newton blocks from the pair matrices at l
+        S_pairs, diag_pairs = _saddle_values_pairs(pc, q, lam, t, cM, cC, cK)
+        assert _rel(S_pairs, S_ref) < REL_TOL
+        assert _rel(diag_pairs, diag_ref) < REL_TOL
+
+
+def _saddle_values_pairs(problem, q, lam, t, cM, cC, cK):
+    """beam_kernels_nb.saddle_values with the pair matrices (step_nb._build's call) on a compiled _BoomProblem."""
+    nb = problem._nb
+    k = nb.k
+    l, inertia = nb.at(t, problem)
+    qh = q if nb.hub_free else problem._hub(q, t)[0]
+    parts = k.pair_parts(nb.Ak, nb.sgn)
+    Pt = np.empty(parts.shape[1:])
+    k.pair_matrices(parts, l, Pt)
+    return k.saddle_values(q, nb.off, l, nb.Kg, nb.K0, nb.rows(l), nb.sgn, nb.thermal, inertia, nb.M8, nb.T8,
+                           float(cM), float(cC), float(cK), qh, nb.off, lam, nb.H_rows, nb.H_cols, nb.H_vals,
+                           nb.form_b, nb.hessian_nonzero, nb.width, nb.G_nonzero, nb.fixed_mass_values, nb.slot,
+                           nb.nnz, nb.diag_slots, Pt)
+
+
+@pytest.mark.parametrize("signs", ["positive", "mixed"])
+def test_pair_matrices_match_the_row_matrices(kernels, signs):
+    """pair_parts / pair_matrices: Pt[d - 1, 7 p + c - 1] = sum_r sgn_r A_r[a, c] A_r[b, d] for the blocks p = (a <= b)
+    at a length l, with A_r = A_0 + A_1 / l + A_2 / l^2 from random parts and either sign pattern; reference: the
+    sum written out with numpy on the row matrices at l."""
+    rng = np.random.default_rng(11)
+    rows, l = 42, 0.37
+    Ak = rng.standard_normal((3, rows, 64))
+    sgn = np.ones(rows) if signs == "positive" else np.where(rng.random(rows) < 0.3, -1.0, 1.0)
+    A = (Ak[0] + Ak[1] / l + Ak[2] / l ** 2).reshape(rows, 8, 8)
+    Pt = np.empty((7, 252))
+    kernels.pair_matrices(kernels.pair_parts(Ak, sgn), l, Pt)
+    pairs = [(a, b) for a in range(8) for b in range(a, 8)]
+    assert kernels.PAIRS.tolist() == [list(p) for p in pairs]
+    ref = np.empty((7, 252))
+    for p, (a, b) in enumerate(pairs):
+        ref[:, 7 * p:7 * p + 7] = np.einsum("r,rc,rd->dc", sgn, A[:, a, 1:], A[:, b, 1:])
+    assert _rel(Pt, ref) < REL_TOL
 
 
 @pytest.mark.parametrize("section, strain, hub, deployment, t", PROBLEM_CASES[:3])

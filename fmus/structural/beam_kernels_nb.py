@@ -260,6 +260,92 @@ def _gauss_newton(Zall, j, sgn, positive, Z, ZW, GN):
         np.dot(ZW.T, Z, GN)
 
 
+PAIRS = np.array([(a, b) for a in range(8) for b in range(a, 8)], dtype=np.int64)      # the 36 blocks a <= b
+
+
+def pair_parts(Ak, sgn):
+    """The 1/l^k parts (2 K - 1, 7, 252) of the pair matrices (``pair_matrices``) from the row matrices' parts
+    Ak (K, rows, 64) and the signs sgn (rows,): part k = sum_(u + w = k) sum_r sgn_r Au_r[a, c] Aw_r[b, d].
+    Plain numpy, once per model."""
+    K = Ak.shape[0]
+    A8 = Ak.reshape(K, -1, 8, 8)[:, :, :, 1:]                          # column 0 meets E's zero row
+    out = np.zeros((2 * K - 1, 7, 7 * len(PAIRS)))
+    for u in range(K):
+        for w in range(K):
+            for p, (a, b) in enumerate(PAIRS):
+                # out[k, d, 7 p + c] = P_p[c, d]
+                out[u + w, :, 7 * p:7 * p + 7] += np.einsum("r,rc,rd->dc", sgn, A8[u, :, a], A8[w, :, b])
+    return out
+
+
+@njit(cache=True)
+def pair_matrices(parts, l, Pt):
+    """Pt (7, 252) <- sum_k parts[k] / l^k: Pt[d - 1, 7 p + c - 1] = P_p[c, d] = sum_r sgn_r A_r[a, c] A_r[b, d]
+    for the block p = (a <= b) of PAIRS and c, d = 1..7, the row matrices A_r at l."""
+    for d in range(7):
+        for u in range(Pt.shape[1]):
+            Pt[d, u] = parts[0, d, u]
+    for k in range(1, parts.shape[0]):
+        rk = 1.0 / l ** k
+        for d in range(7):
+            for u in range(Pt.shape[1]):
+                Pt[d, u] += parts[k, d, u] * rk
+
+
+@njit(cache=True)
+def _pair_products(E, Pt):
+    """(Et (3 n, 7), T (3 n, 252)): Et[3 j + i, c - 1] = E_j[c, i] and T = Et Pt, i.e. T[3 j + i, 7 p + c - 1] =
+    sum_d P_p[c, d] E_j[d, i] (one BLAS product for all elements)."""
+    n = E.shape[0]
+    Et = np.empty((3 * n, 7))
+    for j in range(n):
+        for c in range(7):
+            for i in range(3):
+                Et[3 * j + i, c] = E[j, c + 1, i]
+    return Et, np.dot(Et, Pt)
+
+
+@njit(cache=True)
+def _pair_blocks(Et, T, j, K8, S8, l, cK, slot, data, G3):
+    """Element j's block cK (l GN + K8 (x) I3) + S8 (x) I3 (saddle_values) summed into data at its slots
+    (slot[576 j + 24 (3 a + i) + 3 b + i2]), GN's 3 x 3 blocks as E_j^T P_ab E_j from the pair products
+    (``_pair_products``; E_j's row 0 is zero), each a <= b once for itself and its transpose: 36 x 63 products
+    instead of Z^T Z's 24 x 24 x rows.  The nine sums of a block run side by side (nine independent add chains,
+    each summed over c in order); G3 (9,) is work."""
+    e0, e1, e2 = Et[3 * j], Et[3 * j + 1], Et[3 * j + 2]
+    t0, t1, t2 = T[3 * j], T[3 * j + 1], T[3 * j + 2]
+    base = 576 * j
+    for p in range(36):
+        a = PAIRS[p, 0]
+        b = PAIRS[p, 1]
+        o = 7 * p
+        s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = 0.0
+        for c in range(7):
+            x0, x1, x2 = e0[c], e1[c], e2[c]
+            y0, y1, y2 = t0[o + c], t1[o + c], t2[o + c]
+            s00 += x0 * y0
+            s01 += x0 * y1
+            s02 += x0 * y2
+            s10 += x1 * y0
+            s11 += x1 * y1
+            s12 += x1 * y2
+            s20 += x2 * y0
+            s21 += x2 * y1
+            s22 += x2 * y2
+        G3[0], G3[1], G3[2], G3[3], G3[4], G3[5], G3[6], G3[7], G3[8] = s00, s01, s02, s10, s11, s12, s20, s21, s22
+        k_ab = K8[j, a, b]
+        s_ab = S8[a, b]
+        s_ba = S8[b, a]
+        for i in range(3):
+            for i2 in range(3):
+                g = l * G3[3 * i + i2]
+                x = (g + k_ab) * cK + s_ab if i == i2 else g * cK
+                data[slot[base + 24 * (3 * a + i) + 3 * b + i2]] += x
+                if a != b:                  # the transposed entry (3 b + i2, 3 a + i): K8 is symmetric, S8 not
+                    y = (g + k_ab) * cK + s_ba if i == i2 else g * cK
+                    data[slot[base + 24 * (3 * b + i2) + 3 * a + i]] += y
+
+
 @njit(cache=True)
 def _tangents(E, A, sgn, l, K8):
     """dQ/dq (n, 24, 24) = l sum_r sgn_r Z_r Z_r^T + K8 (x) I3 of every element, Z_r = (A_r (x) I3) q."""
@@ -455,27 +541,16 @@ def boom_energies(q, v, off, n, l, A, c, sgn, M8, F, psipsi, C8, a_rate, mesh_mo
 
 
 @njit(cache=True)
-def saddle_values(q, off, l, Kg, K0, A, sgn, thermal, inertia, M8, T8, cM, cC, cK, qh, nb0, lam, H_rows, H_cols,
-                  H_vals, form_b, hessian_nonzero, width, G_nonzero, fixed_mass_values, slot, nnz, diag_slots):
-    """(values on the saddle pattern, diag S) of assembly._BoomProblem.saddle_values, in one call.
-
-    A: the row matrices at l (update_rows).  Element blocks cK dQ/dq + (cM M8 - cK KT8 + cC C8 + cK Kin) (x) I3, then cM times the fixed mass (hub, tip),
-    cK times the constraint Hessian lam . H_k (``hessian_nonzero`` = its basis at the structural non-zeros,
-    (nh, m)) and the Jacobian G twice, summed into ``slot`` in the order of the numpy reference's bincount.
-    """
-    n = T8.shape[1]
+def _element_values_rows(E, A, sgn, K8, thermal, inertia, M8, T8, cM, cC, cK, l, slot, data):
+    """saddle_values' element blocks from the row products Z (``_gauss_newton``): one pass per element, summed in
+    the reference's order (entry 3 a + i, 3 b + i2): the block cK (l GN + K8 (x) I3) + S8 (x) I3, S8 = cM M8 -
+    cK KT8 + cC C8 + cK Kin, goes to its slots as it is formed (no (n, 24, 24) array, no separate scaling passes)."""
+    n = E.shape[0]
     rows = A.shape[0]
-    E = np.empty((n, 8, 3))
-    _local_nodes(q, off, n, E)
-    K8 = _elastic_matrices(E, Kg, K0, l)
     Zall = _row_products(E, A)
     positive = _all_positive(sgn)
     Z, ZW, GN = np.empty((rows, 24)), np.empty((rows, 24)), np.empty((24, 24))
-    data = np.zeros(nnz)
     k = 0
-    # one pass per element, summed in the reference's order (entry 3 a + i, 3 b + i2): the block
-    # cK (l GN + K8 (x) I3) + S8 (x) I3, S8 = cM M8 - cK KT8 + cC C8 + cK Kin, goes to its slots as it is formed
-    # (no (n, 24, 24) array, no separate scaling passes)
     for j in range(n):
         _gauss_newton(Zall, j, sgn, positive, Z, ZW, GN)
         for a in range(8):
@@ -496,6 +571,50 @@ def saddle_values(q, off, l, Kg, K0, A, sgn, thermal, inertia, M8, T8, cM, cC, c
                             x = x * cK
                         data[slot[k]] += x
                         k += 1
+
+
+@njit(cache=True)
+def _element_values_pairs(E, Pt, K8, thermal, inertia, M8, T8, cM, cC, cK, l, slot, data):
+    """``_element_values_rows`` from the pair matrices Pt (``pair_matrices``, ``_pair_blocks``): S8 formed once
+    per element (not once per (a, i, b)), each 3 x 3 block once for itself and its transpose."""
+    n = E.shape[0]
+    Et, T = _pair_products(E, Pt)
+    S8 = np.empty((8, 8))
+    G3 = np.empty(9)
+    for j in range(n):
+        for a in range(8):
+            for b in range(8):
+                s8 = cM * M8[a, b]
+                if thermal:
+                    s8 = s8 - cK * T8[0, j, a, b]
+                if inertia:
+                    s8 = s8 + cC * T8[1, j, a, b] + cK * T8[2, j, a, b]
+                S8[a, b] = s8
+        _pair_blocks(Et, T, j, K8, S8, l, cK, slot, data, G3)
+
+
+@njit(cache=True)
+def saddle_values(q, off, l, Kg, K0, A, sgn, thermal, inertia, M8, T8, cM, cC, cK, qh, nb0, lam, H_rows, H_cols,
+                  H_vals, form_b, hessian_nonzero, width, G_nonzero, fixed_mass_values, slot, nnz, diag_slots,
+                  Pt=None):
+    """(values on the saddle pattern, diag S) of assembly._BoomProblem.saddle_values, in one call.
+
+    A: the row matrices at l (update_rows).  Element blocks cK dQ/dq + (cM M8 - cK KT8 + cC C8 + cK Kin) (x) I3, then cM times the fixed mass (hub, tip),
+    cK times the constraint Hessian lam . H_k (``hessian_nonzero`` = its basis at the structural non-zeros,
+    (nh, m)) and the Jacobian G twice, summed into ``slot`` in the order of the numpy reference's bincount.
+    ``Pt``: the pair matrices at l (``pair_matrices``); the Gauss-Newton blocks then come from them
+    (``_element_values_pairs``) instead of the row products Z (the same sums in another order: round-off).
+    """
+    n = T8.shape[1]
+    E = np.empty((n, 8, 3))
+    _local_nodes(q, off, n, E)
+    K8 = _elastic_matrices(E, Kg, K0, l)
+    data = np.zeros(nnz)
+    if Pt is None:
+        _element_values_rows(E, A, sgn, K8, thermal, inertia, M8, T8, cM, cC, cK, l, slot, data)
+    else:
+        _element_values_pairs(E, Pt, K8, thermal, inertia, M8, T8, cM, cC, cK, l, slot, data)
+    k = 576 * n
     for p in range(fixed_mass_values.shape[0]):
         data[slot[k]] += cM * fixed_mass_values[p]
         k += 1

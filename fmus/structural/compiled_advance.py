@@ -91,7 +91,8 @@ class CompiledAdvance:
             _f(nb.phiddot), _f(nb.Ak), _f(nb.hub_mass), _f(model.qh0), _i(nb.H_rows), _i(nb.H_cols), _f(nb.H_vals),
             _f(nb.form_b), _f(nb.form_c), _f(nb.sgn), _f(nb.hessian_nonzero), _i(nb.G_nonzero),
             _f(nb.fixed_mass_values), _i(nb.slot), _i(nb.diag_slots), lay.packed(k.lu),
-            _i(problem.rotating_triples), _f(fixed), _f(slope), _f(nb.c), _f(nb.psipsi))
+            _i(problem.rotating_triples), _f(fixed), _f(slope), _f(nb.c), _f(nb.psipsi),
+            _f(k.bk.pair_parts(nb.Ak, nb.sgn)))
         self.time_buffers = (np.zeros_like(nb.Kg), np.zeros_like(nb.K0), np.zeros((8, 8)), np.zeros_like(nb.T8),
                              np.zeros((8, 8)), np.zeros_like(nb.A), np.zeros(k.T_SIZE))
         N = nc + m

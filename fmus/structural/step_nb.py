@@ -223,11 +223,14 @@ def _build(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t, h, l, inertia):
     cM = (1.0 - am) / (1.0 - af) / (beta * h * h) * s
     cC = gamma / (beta * h) * s
     A = _rows(model, tb, l)
+    pair_parts = model[27]
+    Pt = np.empty((pair_parts.shape[1], pair_parts.shape[2]))
+    bk.pair_matrices(pair_parts, l, Pt)       # the tangent's Gauss-Newton part from the pair matrices at l
     qh = _hub(ip, fp, model, q, t)
     off = ip[I_OFF]
     values, diag_S = bk.saddle_values(q, off, l, Kg, K0, A, sgn, ip[I_THERMAL] != 0, inertia, M8, T8, cM, cC, s, qh,
                                       off, lam, H_rows, H_cols, H_vals, form_b, hessian_nonzero, ip[I_WIDTH],
-                                      G_nonzero, fixed_mass, slot, ip[I_NNZ], diag_slots)
+                                      G_nonzero, fixed_mass, slot, ip[I_NNZ], diag_slots, Pt)
     coef = ROUNDOFF_FACTOR * EPS / (beta * h * h)
     info = lu.factor_into(values, diag_S, lay, True, coef, beta * h * h / s, fp[F_LINEAR_TOL], LU, piv, d, fl,
                           floor_unit)
@@ -714,7 +717,7 @@ def warm_up():
              np.zeros((3, rows, 64)), np.eye(12), np.zeros(12), np.zeros(1, dtype=i64), np.zeros(1, dtype=i64),
              np.zeros(1), np.zeros((m, 24)), np.zeros(m), np.ones(rows), np.zeros((1, m)), np.zeros(1, dtype=i64),
              np.ones(1), np.zeros(1, dtype=i64), np.arange(nc, dtype=i64), lay, np.zeros((0, 3), dtype=i64),
-             np.ones(nc), np.zeros(nc), np.zeros(rows), e8.copy())
+             np.ones(nc), np.zeros(nc), np.zeros(rows), e8.copy(), np.zeros((5, 7, 252)))
     inputs = (np.zeros((3, n, 8, 8)), np.zeros(3), np.zeros(3), np.zeros(1))
     tb = (np.zeros((28, 36)), np.zeros(36), np.zeros((8, 8)), np.zeros((3, n, 8, 8)), np.zeros((8, 8)),
           np.zeros((rows, 64)), np.zeros(T_SIZE))
