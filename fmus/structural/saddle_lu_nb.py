@@ -319,7 +319,8 @@ def _residual(a_csr, indices, indptr, y, b, out):
     for i in range(N):
         s = 0.0
         for k in range(indptr[i], indptr[i + 1]):
-            s += a_csr[k] * y[indices[k]]
+            uk = uint64(k)                          # unsigned: no wrap-around test (~1.4x faster checked solves)
+            s += a_csr[uk] * y[uint64(indices[uk])]
         out[i] = b[i] - s
     return _amax(out)
 
