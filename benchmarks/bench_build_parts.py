@@ -17,8 +17,8 @@ loops and timed on the process's CPU clock, best of ``--repeats``:
   solve      step_nb._solve without / with the backward-error check
 
 ``--old-lu`` / ``--old-bk``: another version of saddle_lu_nb.py / beam_kernels_nb.py (e.g. ``git show
-main:fmus/structural/saddle_lu_nb.py > /tmp/lu_old.py``): its factor_into / saddle_values are timed alternately
-with this checkout's on the same arguments, and the largest difference of the results is printed.  Prints
+main:fmus/structural/saddle_lu_nb.py > /tmp/lu_old.py``): its factor_into / saddle_values / checked solve are timed
+alternately with this checkout's on the same arguments, and the largest difference of the results is printed.  Prints
 figures, asserts nothing.
 """
 from __future__ import annotations
@@ -145,6 +145,21 @@ def _loops(k, lu_mod, bk_mod, arrays):
     return values, scale, factor
 
 
+def _checked_solves(lu_mod):
+    """A compiled loop of lu_mod.solve with the backward-error check (flags CHECK), for the old/new comparison."""
+
+    @njit
+    def fn(N, LU, piv, lay, fl, R, x, tri, n):
+        s = 0.0
+        rot = np.eye(3)
+        scale = np.ones(n)
+        for _ in range(N):
+            s += lu_mod.solve(LU, piv, lay, fl, R, x, tri, rot, scale, lu_mod.CHECK)[1]
+        return s
+
+    return fn
+
+
 def _best(fn, args, N, repeats):
     fn(1, *args)
     times = []
@@ -226,13 +241,20 @@ def main(argv=None):
             lus = {}
             for tag, mod in (("old", lu_old), ("new", k.lu)):
                 lus[tag] = mod.factor(vals, diag, lay, True, 1e-15, 1.0, 1e-10)
+            checked = {tag: _checked_solves(mod) for tag, mod in (("old", lu_old), ("new", k.lu))}
+            x = {tag: np.empty_like(R) for tag in checked}
+            for _ in range(args.repeats):
+                for tag, fn in checked.items():
+                    f = lus[tag]
+                    res.setdefault(("checked solve", tag), []).append(
+                        _best(fn, (f[0], f[1], lay, f[3], R, x[tag], arrays[22], q.size), 10 * Nb, 1))
             dv = np.abs(outs["old"][0] - outs["new"][0]).max() / np.abs(outs["old"][0]).max()
             dl = np.abs(lus["old"][0] - lus["new"][0]).max() / np.abs(lus["old"][0]).max()
             same_piv = bool(np.array_equal(lus["old"][1][:q.size + lam.size], lus["new"][1][:q.size + lam.size]))
             ab_rows.append((n, res, dv, dl, same_piv))
     for n, res, dv, dl, same_piv in ab_rows:
         print(f"{n} elements, old/new alternating ({args.repeats} rounds), best (median) CPU us per call:")
-        for part in ("values", "factor"):
+        for part in ("values", "factor", "checked solve"):
             o, w = res[(part, "old")], res[(part, "new")]
             print(f"  {part:7s} old {min(o):7.1f} ({np.median(o):6.1f})  new {min(w):7.1f} ({np.median(w):6.1f})"
                   f"  new/old {min(w) / min(o):.2f}")
