@@ -221,7 +221,8 @@ def main(argv=None):
         dx = np.empty_like(R)
         t0 = _best(solves, (arrays, cache, cst, R, dx, np.eye(3), np.ones(q.size), False), 10 * Nb, args.repeats)
         t1 = _best(solves, (arrays, cache, cst, R, dx, np.eye(3), np.ones(q.size), True), 10 * Nb, args.repeats)
-        print(f"| {n} | {q.size + lam.size} | {lay[k.lu.H_KL]}, {lay[k.lu.H_KU]} | {tv:.1f} | {ts:.1f} | {tf - ts:.1f} | "
+        print(f"| {n} | {q.size + lam.size} | {lay[k.lu.H_KL]}, {lay[k.lu.H_KU]} | {tv:.1f} | {ts:.1f} | "
+              f"{tf - ts:.1f} | "
               f"{tb_:.1f} | {t0:.1f} | {t1:.1f} |")
         if args.old_lu or args.old_bk:
             lu_old = _module(args.old_lu, "lu_") if args.old_lu else k.lu
