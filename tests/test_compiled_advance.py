@@ -204,3 +204,69 @@ def test_outputs_from_the_advance_call_are_those_of_a_separate_outputs_call():
         assert stepper._out_of is None
         assert again["tip_deflection_z"] != fused["tip_deflection_z"]
     assert first["boom_length"] < fused["boom_length"]          # the deployment moved the boom on
+
+
+def test_refresh_rule_is_one_rule_in_both_paths():
+    """GeneralizedAlpha._refresh_due and step_nb._refresh_due on a grid of (need, k, excess): the same decisions;
+    and what the rule says (reference: its definition, refresh_iterations = 3, refresh_cost = 10, REFRESH_BASE = 2):
+    a build is bought when the predicted need exceeds 3 and the matrix's excess iterations, with this step's
+    k + 1 + need - 2, exceed 10; refresh_cost = 0 is the former need > 3 rule."""
+    from fmus.structural.generalized_alpha import GeneralizedAlpha
+    k = BoomStructure(StructuralConfig(elements=2)).stepper.k
+    ga = GeneralizedAlpha(0.8)
+    assert (ga.refresh_iterations, ga.refresh_cost, ga.REFRESH_BASE) == (3, 10.0, 2)
+    for need in (0.0, 2.5, 3.0, 3.5, 6.0, 9.4, 9.6, 12.0, np.inf):
+        for it in (1, 2, 4):
+            for excess in (0.0, 3.0, 8.0, 20.0):
+                for cost in (0.0, 10.0):
+                    ga.refresh_cost, ga._excess = cost, excess
+                    want = ga._refresh_due(need, it)
+                    assert k._refresh_due(need, it, excess, 3, cost) == want
+                    assert want == (need > 3 and excess + max(0.0, it + 1 + need - 2) > cost)
+                    if cost == 0.0:
+                        assert want == (need > 3)
+    ga.refresh_cost, ga._excess = 10.0, 0.0
+    assert not ga._refresh_due(6.0, 1) and ga._refresh_due(9.6, 2) and ga._refresh_due(np.inf, 1)
+    ga._excess = 8.0
+    assert ga._refresh_due(3.5, 1) and not ga._refresh_due(3.0, 1)
+
+
+def _cantilever_builds(compiled_loop, refresh_cost, steps=60, dt=0.05):
+    """(Newton iterations, matrix builds, tip z history) of the Table-1 cantilever (benchmarks/bench_exudyn_peer.py:
+    clamped, 7.5 m, 1.5 kg tip, 1 cm deflection, no heating) at fixed steps of dt."""
+    cfg = StructuralConfig(elements=6, initial_length=7.5, deployment=False, hub="clamped", thermal_loads=False,
+                           initial_tip_deflection=0.01, time_step=dt, step_tolerance=0.0)
+    model = BoomStructure(cfg)
+    model.integrator.refresh_cost = refresh_cost
+    if compiled_loop:
+        model.stepper.fp[model.stepper.k.F_REFRESH_COST] = refresh_cost
+    else:
+        model.stepper = None
+    n = cfg.elements
+    inputs = StructuralInputs(T0=np.full(n + 1, 290.0), T1=np.zeros(n + 1), T2=np.zeros(n + 1))
+    state, its, builds, z = model.initial_state(), 0, 0, []
+    f0 = model.integrator._counters["factorizations"]
+    for j in range(1, steps + 1):
+        state = model.advance(state, j * dt, inputs)
+        its += state.newton_iterations
+        if compiled_loop:
+            builds += int(model.stepper.stats[model.stepper.k.ST_FACTORIZATIONS])
+        z.append(model.outputs(state)["tip_deflection_z"])
+    if not compiled_loop:
+        builds = model.integrator._counters["factorizations"] - f0
+    return its, builds, np.array(z)
+
+
+def test_refresh_cost_account_is_kept_alike_and_saves_builds():
+    """The cantilever at fixed 0.05 s steps, where a reused matrix is often predicted to need 4-8 more iterations:
+    the compiled advance and the Python loop take the same iterations and builds (the excess account lives in
+    step_nb's cst and in GeneralizedAlpha._excess), tip z to 1e-9 of the 1 cm amplitude; and the cost rule builds
+    fewer matrices than the former need > 3 rule (refresh_cost = 0), its tip z within 1e-6 of the amplitude
+    (modified Newton's answers differ at the Newton tolerance)."""
+    its, builds, z = _cantilever_builds(True, 10.0)
+    its_ref, builds_ref, z_ref = _cantilever_builds(False, 10.0)
+    assert (its, builds) == (its_ref, builds_ref)
+    assert np.max(np.abs(z - z_ref)) <= 1e-9 * 0.01
+    its_old, builds_old, z_old = _cantilever_builds(True, 0.0)
+    assert builds < builds_old
+    assert np.max(np.abs(z - z_old)) <= 1e-6 * 0.01

@@ -27,7 +27,7 @@ _CONSTANTS = {"SLACK": StepController, "SAFETY": StepController, "GROW_MAX": Ste
               "THETA_DIVERGE": GeneralizedAlpha, "ROUNDOFF_FACTOR": GeneralizedAlpha,
               "NOISE_FACTOR": GeneralizedAlpha, "NOISE_TOL_FRACTION": GeneralizedAlpha,
               "EXTRAPOLATE_MIN_DALPHA": GeneralizedAlpha, "ROTATION_NEGLIGIBLE": GeneralizedAlpha,
-              "H_RELATIVE_MATCH": GeneralizedAlpha}
+              "H_RELATIVE_MATCH": GeneralizedAlpha, "REFRESH_BASE": GeneralizedAlpha}
 
 
 def _f(x):
@@ -76,6 +76,7 @@ class CompiledAdvance:
         fp = np.zeros(k.F_SIZE)
         fp[k.F_AM], fp[k.F_AF], fp[k.F_BETA], fp[k.F_GAMMA] = ga.alpha_m, ga.alpha_f, ga.beta, ga.gamma
         fp[k.F_TOL], fp[k.F_FORCE_TOL], fp[k.F_LINEAR_TOL] = ga.tol, ga.force_tol, LINEAR_BACKWARD_ERROR_TOL
+        fp[k.F_REFRESH_COST] = ga.refresh_cost
         fp[k.F_TIP_MASS], fp[k.F_HEIGHT] = c.tip_mass, c.hub_height
         fp[k.F_SPIN_RATE] = c.spin_rate if c.hub == "spin-driven" else 0.0
         prof = model.profile

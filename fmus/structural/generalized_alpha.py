@@ -35,8 +35,9 @@ numpy code (``_step_numpy``) being the reference and the fallback.  For the boom
 Newton starts from the quadratic through the last three positions (``_predict``): extrapolating the
 boom's 1e9 m/s^2 gradient accelerations made Newton fail.  Modified Newton keeps the LU across iterations
 and steps and refreshes it when the observed contraction predicts more than ``REFRESH_ITERATIONS`` further
-iterations; a problem with a body frame (``rotation``, ``rotating_triples``) has a reused LU turned with it
-(``_rotation``), or a spinning craft would need a new matrix every step.  Measured figures behind these
+iterations and the matrix has cost more iterations than a build (``_refresh_due``); a problem with a body
+frame (``rotation``, ``rotating_triples``) has a reused LU turned with it (``_rotation``), or a spinning craft
+would need a new matrix every step.  Measured figures behind these
 choices: fmus/structural/README.md.
 
 Convergence (``_NewtonMonitor``; all three must hold, relative so that the boom's EA/EI ~ 2e4 does not put
@@ -327,9 +328,10 @@ class _NewtonMonitor:
         return (dnorm / self.dq_prev if self.dq_prev > 0.0 else 0.0), dnorm <= self.tol_q
 
     def slow(self, theta, small, dnorm, k):
-        """True if a reused matrix contracts too slowly (more than refresh_iterations further iterations)."""
-        return self.ga._remaining(np.nan if small else theta, dnorm, self.tol_q, self.res_ratio,
-                                  self.info.residual_norm, k) > self.ga.refresh_iterations
+        """True if a reused matrix contracts too slowly and should be refreshed (``GeneralizedAlpha._refresh_due``)."""
+        ga = self.ga
+        return ga._refresh_due(ga._remaining(np.nan if small else theta, dnorm, self.tol_q, self.res_ratio,
+                                             self.info.residual_norm, k), k)
 
     def diverges(self, theta, small):
         """Increments grow and so does the residual (the first increment after the predictor can be much smaller
@@ -376,7 +378,12 @@ class GeneralizedAlpha:
         Symmetric diagonal equilibration of the iteration matrix before the LU.
     refresh_iterations : int
         Modified Newton refreshes (re-evaluates and refactors) the matrix when the observed contraction
-        predicts more than this many further iterations, or when it does not contract.
+        predicts more than this many further iterations, or when it does not contract, and (``refresh_cost``)
+        the matrix has cost more iterations than a new one.
+    refresh_cost : float
+        A matrix build in Newton iterations: a refresh is due only once the iterations beyond REFRESH_BASE per
+        step that the reused matrix has cost since it was built, with the current step's predicted ones, exceed
+        it (``_refresh_due``).
     compiled : bool
         Use the compiled kernels (saddle_lu_nb) on the banded fast path if numba loads them; False, or numba
         unavailable, or BOOMSIM_NUMBA=0: the numpy reference path.
@@ -397,6 +404,8 @@ class GeneralizedAlpha:
     MAX_NEWTON_ITERATIONS = 15      # more than this means the step is too large: reject and halve
     REFRESH_ITERATIONS = 3          # refresh a reused matrix when more further iterations are predicted (README)
     THETA_DIVERGE = 2.0             # increments growing faster than this while the residual grows: Newton diverges
+    REFRESH_COST = 10.0             # a matrix build in iterations (build / iteration 7-12 on the compiled path, README)
+    REFRESH_BASE = 2                # the iterations of a step with a fresh matrix: one to the solution, one to prove it
     REFRESH_AFTER_ITERATIONS = 5    # a step that needed more solves than this refactors at the start of the next
     INITIAL_PHI_TOL = 1e-8          # ||Phi(q0)|| above this (x (1 + ||q0||)) is an inconsistent start, not round-off
     ROUNDOFF_FACTOR = 10.0          # residual floor = this x eps x (1 + |q|) x (row diagonal) / (beta h^2)
@@ -410,7 +419,7 @@ class GeneralizedAlpha:
 
     def __init__(self, rho_inf=0.8, *, tol=NEWTON_TOL, force_tol=FORCE_TOL, max_iterations=MAX_NEWTON_ITERATIONS,
                  modified_newton=True, scaled=True, equilibrate=True,
-                 refresh_iterations=REFRESH_ITERATIONS, compiled=True):
+                 refresh_iterations=REFRESH_ITERATIONS, refresh_cost=REFRESH_COST, compiled=True):
         if not (np.isfinite(rho_inf) and 0.0 <= rho_inf <= 1.0):
             raise ValueError(f"rho_inf must be in [0, 1], got {rho_inf!r}")
         if not (np.isfinite(tol) and tol > 0.0):
@@ -433,6 +442,10 @@ class GeneralizedAlpha:
         self.scaled = bool(scaled)
         self.equilibrate = bool(equilibrate)
         self.refresh_iterations = int(refresh_iterations)
+        if not (np.isfinite(refresh_cost) and refresh_cost >= 0.0):
+            raise ValueError(f"refresh_cost must be >= 0, got {refresh_cost!r}")
+        self.refresh_cost = float(refresh_cost)
+        self._excess = 0.0          # iterations beyond REFRESH_BASE per step since the cached matrix was built
         self._cache = None          # (problem, n, m), _Factorization, h: reused by modified Newton
         self._counters = dict(time_residual=0.0, time_jacobian=0.0, time_factorization=0.0, time_solve=0.0,
                               factorizations=0)
@@ -581,6 +594,7 @@ class GeneralizedAlpha:
         """Evaluate the tangent at (q, v, lam, t) and factor the (scaled, equilibrated) iteration matrix."""
         t_b = time.perf_counter()
         jac0 = self._counters["time_jacobian"]
+        self._excess = 0.0              # _refresh_due's account starts with each new matrix
         beta = self.beta
         s = beta * h * h if self.scaled else 1.0
         cM = (1.0 - self.alpha_m) / (1.0 - self.alpha_f) / (beta * h * h) * s
@@ -672,6 +686,15 @@ class GeneralizedAlpha:
             return np.inf                 # would run out of iterations
         return need
 
+    def _refresh_due(self, need, k):
+        """Refresh the reused matrix at iteration k with ``need`` further iterations predicted: when need exceeds
+        ``refresh_iterations`` and the iterations beyond REFRESH_BASE per step that the matrix has cost since it was
+        built, with this step's predicted ones (k + 1 + need), exceed ``refresh_cost``.  So a build is bought when
+        the extra iterations it would save have paid for it: within the step (a reused matrix far off), or over the
+        steps it has served (a matrix slightly off, reused for many small steps)."""
+        return need > self.refresh_iterations and \
+            self._excess + max(0.0, k + 1.0 + need - self.REFRESH_BASE) > self.refresh_cost
+
     def _rotation(self, problem, fac, q, t):
         """Rotation (3 x 3) of the problem's body frame since ``fac`` was evaluated, or None (none or negligible).
 
@@ -727,6 +750,7 @@ class GeneralizedAlpha:
                                 f"{info.reason}", t=state.t, h=h, reason=info.reason, info=info)
         if info.iterations > self.REFRESH_AFTER_ITERATIONS:
             self._cache = None        # slow convergence: start the next step with a fresh matrix
+        self._excess += max(0, info.iterations - self.REFRESH_BASE)
 
     def _step_numpy(self, problem, state, t1, h, scale):
         """One step on the numpy reference path (any problem)."""

@@ -36,16 +36,16 @@ I_SIZE = 13
 HUB_CLAMPED, HUB_FREE, HUB_SPIN = 0, 1, 2
 # ---- float parameters
 (F_AM, F_AF, F_BETA, F_GAMMA, F_TOL, F_FORCE_TOL, F_TIP_MASS, F_HEIGHT, F_SPIN_RATE, F_L0, F_SPEED, F_FINAL,
- F_ACCEL, F_T1, F_T2, F_T3, F_V, F_LINEAR_TOL) = range(18)
-F_SIZE = 18
+ F_ACCEL, F_T1, F_T2, F_T3, F_V, F_LINEAR_TOL, F_REFRESH_COST) = range(19)
+F_SIZE = 19
 # ---- state rows and scalars
 X_Q, X_V, X_A, X_ACC, X_DQ_LAST, X_DQ_PREV = range(6)
 X_ROWS = 6
 S_T, S_H_LAST, S_H_PREV, S_H_NEXT, S_HAS_LAST, S_HAS_PREV, S_HAS_JERK = range(7)
 S_SIZE = 7
 # ---- the LU cache's scalars, the time buffers' key
-C_VALID, C_H, C_PENDING, C_ALWAYS, C_HAS_FRAME = range(5)
-C_SIZE = 5
+C_VALID, C_H, C_PENDING, C_ALWAYS, C_HAS_FRAME, C_EXCESS = range(6)   # C_EXCESS: _refresh_due's account
+C_SIZE = 6
 T_VALID, T_L, T_LD, T_LDD, T_ROWS_VALID, T_ROWS_L = range(6)
 T_SIZE = 6
 # ---- statistics and the outcome
@@ -64,6 +64,7 @@ SLACK, SAFETY, GROW_MAX, GROW_MIN, KEEP, SHRINK_MIN, SHRINK_MAX = 1e-9, 0.8, 2.0
 ERROR_EXPONENT = -1.0 / 3.0
 THETA_DIVERGE, ROUNDOFF_FACTOR, NOISE_FACTOR, NOISE_TOL_FRACTION = 2.0, 10.0, 100.0, 1e-2
 EXTRAPOLATE_MIN_DALPHA, ROTATION_NEGLIGIBLE, H_RELATIVE_MATCH = 0.05, 1e-12, 1e-9
+REFRESH_BASE = 2
 DIAG_FLOOR = 1e-300
 
 
@@ -313,6 +314,14 @@ def _remaining(theta, dnorm, target, res_ratio, res, k, max_iterations):
 
 
 @njit(cache=True)
+def _refresh_due(need, k, excess, refresh, cost):
+    """GeneralizedAlpha._refresh_due: more than ``refresh`` further iterations are predicted, and the iterations
+    beyond REFRESH_BASE per step that the reused matrix has cost since it was built (``excess``), with this step's
+    predicted ones, exceed ``cost`` (a build, in iterations)."""
+    return need > refresh and excess + max(0.0, k + 1.0 + need - REFRESH_BASE) > cost
+
+
+@njit(cache=True)
 def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale, weighted, Y, lam, info):
     """One step sv[S_T] -> t1 (GeneralizedAlpha._step_to + _step_compiled + _finish): the new state into Y and
     lam; info[N_*]: its Newton iterations, the failure's reason and figures, the matrices built.  Returns True if
@@ -413,6 +422,7 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
             built_at = k
             turn = False
             builds += 1
+            cst[C_EXCESS] = 0.0
         else:
             status, dnorm, err = _solve(model, cache, cst, R, dx, turn, rot, weighted_scale, weighted)
             if status == 2:
@@ -422,8 +432,9 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
         if has_dq_prev:
             th = dnorm / dq_prev_n if dq_prev_n > 0.0 else 0.0
             small = dnorm <= tol_q
-            if built_at != k and _remaining(np.nan if small else th, dnorm, tol_q, res_ratio, residual_norm, k,
-                                            maxit) > ip[I_REFRESH]:
+            if built_at != k and _refresh_due(_remaining(np.nan if small else th, dnorm, tol_q, res_ratio,
+                                                         residual_norm, k, maxit), k, cst[C_EXCESS], ip[I_REFRESH],
+                                              fp[F_REFRESH_COST]):
                 # the reused matrix contracts too slowly: re-evaluate at the current iterate and redo the solve
                 reason, value, dnorm = _fresh_solve(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t1, h, l,
                                                     inertia, R, dx, rot, weighted_scale, weighted)
@@ -432,6 +443,7 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
                 built_at = k
                 turn = False
                 builds += 1
+                cst[C_EXCESS] = 0.0
                 th = dnorm / dq_prev_n if dq_prev_n > 0.0 else 0.0
                 small = dnorm <= tol_q
             theta = th
@@ -461,6 +473,7 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
         return False
     if k > ip[I_REFRESH_AFTER]:
         cst[C_VALID] = 0.0                      # slow convergence: the next step starts with a fresh matrix
+    cst[C_EXCESS] += max(0, k - REFRESH_BASE)
     acc = W[lu.W_ACC]
     for i in range(nc):
         Y[X_Q, i] = q[i]
