@@ -1,19 +1,35 @@
 """Fixtures shared by the test modules that run FMUs through the orchestrator's cache."""
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
 
-@pytest.fixture(scope="session", autouse=True)
-def shared_jit_cache(tmp_path_factory):
+def pytest_configure(config):
     """One compiled-kernel cache for the whole session, inherited by CLI subprocesses: the FMU caches are per
     module, and without this every module (and every `boomsim` child) would compile the numba kernels again
-    (7-30 s each on 2 cores). A BOOMSIM_JIT_CACHE set by the caller is kept."""
+    (7-30 s each on 2 cores). A BOOMSIM_JIT_CACHE set by the caller is kept.  Set here, before collection, not in
+    a fixture: a test module that loads the kernels at import (test_saddle_solvers' ``KN``) would otherwise compile
+    them into the user's ~/.cache, and the process would hold kernels from another folder than the session's."""
     if "BOOMSIM_JIT_CACHE" not in os.environ:
-        os.environ["BOOMSIM_JIT_CACHE"] = str(tmp_path_factory.mktemp("jit"))
+        config._boomsim_jit_cache = tempfile.mkdtemp(prefix="boomsim-jit-")
+        os.environ["BOOMSIM_JIT_CACHE"] = config._boomsim_jit_cache
+
+
+def pytest_unconfigure(config):
+    made = getattr(config, "_boomsim_jit_cache", None)
+    if made is not None:
+        os.environ.pop("BOOMSIM_JIT_CACHE", None)
+        shutil.rmtree(made, ignore_errors=True)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def shared_jit_cache():
+    """The session's compiled-kernel cache (``pytest_configure``)."""
     yield os.environ["BOOMSIM_JIT_CACHE"]
 
 
