@@ -24,8 +24,6 @@ figures, asserts nothing.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import importlib
 import os
 import sys
 import time
@@ -39,6 +37,9 @@ from numba import njit                                                          
 
 from fmus.structural.assembly import BoomStructure, StructuralConfig, StructuralInputs   # noqa: E402
 
+sys.path.insert(0, str(REPO / "benchmarks"))
+import bench_kernels_ab                                                             # noqa: E402
+
 SPIN_3RPM = 3.0 * 2.0 * np.pi / 60.0
 
 
@@ -46,14 +47,7 @@ def _module(path, prefix):
     """Import the file at ``path`` as a module of a content-hashed name (a copy in the cache folder)."""
     folder = Path(os.environ.get("BOOMSIM_CACHE", Path.home() / ".cache" / "boomsim")) / "bench_build_parts"
     folder.mkdir(parents=True, exist_ok=True)
-    text = Path(path).read_text()
-    name = prefix + hashlib.sha1(text.encode()).hexdigest()[:12]
-    target = folder / f"{name}.py"
-    if not target.exists() or target.read_text() != text:
-        target.write_text(text)
-    if str(folder) not in sys.path:
-        sys.path.insert(0, str(folder))
-    return importlib.import_module(name)
+    return bench_kernels_ab._module(path, folder, prefix)
 
 
 def scene_state(scene, n):
@@ -68,7 +62,6 @@ def scene_state(scene, n):
                                       T1=np.linspace(0.0, 5.0, n + 1) * ramp, T2=np.zeros(n + 1))
             state = model.advance(state, t, inputs)
         return model, state.alpha, state.alpha.h_last
-    sys.path.insert(0, str(REPO / "benchmarks"))
     import bench_exudyn_peer as peer
     config = StructuralConfig(elements=n, initial_length=peer.LENGTH, deployment=False, hub="clamped",
                               hub_radius=peer.BOOMSIM_HUB_RADIUS, tip_mass=peer.TIP_MASS,

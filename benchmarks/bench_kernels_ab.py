@@ -32,11 +32,11 @@ from fmus.structural.assembly import BoomStructure, StructuralConfig, Structural
 SPIN_3RPM = 3.0 * 2.0 * np.pi / 60.0
 
 
-def _module(path, folder):
-    """Import the kernel file at ``path`` as a module of its own name (a copy in ``folder``, rewritten only if its
-    text changed, so that numba's on-disk cache stays valid)."""
+def _module(path, folder, prefix="bk_"):
+    """Import the kernel file at ``path`` as a module of its own name, ``prefix`` + a hash of its text (a copy in
+    ``folder``, rewritten only if its text changed, so that numba's on-disk cache stays valid)."""
     text = Path(path).read_text()
-    name = "bk_" + hashlib.sha1(text.encode()).hexdigest()[:12]
+    name = prefix + hashlib.sha1(text.encode()).hexdigest()[:12]
     target = folder / f"{name}.py"
     if not target.exists() or target.read_text() != text:
         target.write_text(text)

@@ -35,6 +35,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import numpy as np                                                                  # noqa: E402
 
+from bench_advance_call import _copy                                                 # noqa: E402
+
 RULES = (("old (refresh_cost 0)", 0.0), ("new (refresh_cost 10)", 10.0))
 
 
@@ -97,18 +99,6 @@ def cantilever(args):
             _, its, builds, _ = res[cost]
             print(f"  {name:22s} {best[cost] / steps * 1e6:7.0f} us/step (best of {args.repeats})  iterations "
                   f"{its:6d}  builds {builds:5d}  its + 10 builds {its + 10 * builds:6d}")
-
-
-def _copy(args):
-    out = []
-    for x in args:
-        if isinstance(x, np.ndarray):
-            out.append(x.copy())
-        elif isinstance(x, tuple):
-            out.append(tuple(y.copy() if isinstance(y, np.ndarray) else y for y in x))
-        else:
-            out.append(x)
-    return out
 
 
 def headline(args):
