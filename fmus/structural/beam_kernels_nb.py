@@ -541,6 +541,20 @@ def boom_energies(q, v, off, n, l, A, c, sgn, M8, F, psipsi, C8, a_rate, mesh_mo
 
 
 @njit(cache=True)
+def _s8(j, M8, T8, cM, cC, cK, thermal, inertia, S8):
+    """Element j's 8 x 8 coefficient of I3 in its saddle block: S8 = cM M8 - cK KT8 + cC C8 + cK Kin (T8[0..2]:
+    KT8, C8, Kin; the thermal and moving-mesh terms only where they are on)."""
+    for a in range(8):
+        for b in range(8):
+            s8 = cM * M8[a, b]
+            if thermal:
+                s8 = s8 - cK * T8[0, j, a, b]
+            if inertia:
+                s8 = s8 + cC * T8[1, j, a, b] + cK * T8[2, j, a, b]
+            S8[a, b] = s8
+
+
+@njit(cache=True)
 def _element_values_rows(E, A, sgn, K8, thermal, inertia, M8, T8, cM, cC, cK, l, slot, data):
     """saddle_values' element blocks from the row products Z (``_gauss_newton``): one pass per element, summed in
     the reference's order (entry 3 a + i, 3 b + i2): the block cK (l GN + K8 (x) I3) + S8 (x) I3, S8 = cM M8 -
@@ -550,18 +564,16 @@ def _element_values_rows(E, A, sgn, K8, thermal, inertia, M8, T8, cM, cC, cK, l,
     Zall = _row_products(E, A)
     positive = _all_positive(sgn)
     Z, ZW, GN = np.empty((rows, 24)), np.empty((rows, 24)), np.empty((24, 24))
+    S8 = np.empty((8, 8))
     k = 0
     for j in range(n):
         _gauss_newton(Zall, j, sgn, positive, Z, ZW, GN)
+        _s8(j, M8, T8, cM, cC, cK, thermal, inertia, S8)
         for a in range(8):
             for i in range(3):
                 ai = 3 * a + i
                 for b in range(8):
-                    s8 = cM * M8[a, b]
-                    if thermal:
-                        s8 = s8 - cK * T8[0, j, a, b]
-                    if inertia:
-                        s8 = s8 + cC * T8[1, j, a, b] + cK * T8[2, j, a, b]
+                    s8 = S8[a, b]
                     k8 = K8[j, a, b]
                     for i2 in range(3):
                         x = l * GN[ai, 3 * b + i2]
@@ -582,14 +594,7 @@ def _element_values_pairs(E, Pt, K8, thermal, inertia, M8, T8, cM, cC, cK, l, sl
     S8 = np.empty((8, 8))
     G3 = np.empty(9)
     for j in range(n):
-        for a in range(8):
-            for b in range(8):
-                s8 = cM * M8[a, b]
-                if thermal:
-                    s8 = s8 - cK * T8[0, j, a, b]
-                if inertia:
-                    s8 = s8 + cC * T8[1, j, a, b] + cK * T8[2, j, a, b]
-                S8[a, b] = s8
+        _s8(j, M8, T8, cM, cC, cK, thermal, inertia, S8)
         _pair_blocks(Et, T, j, K8, S8, l, cK, slot, data, G3)
 
 

@@ -236,6 +236,7 @@ def _build(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t, h, l, inertia):
     info = lu.factor_into(values, diag_S, lay, True, coef, beta * h * h / s, fp[F_LINEAR_TOL], LU, piv, d, fl,
                           floor_unit)
     cst[C_VALID] = 0.0
+    cst[C_EXCESS] = 0.0                       # _refresh_due's account starts with each new matrix, as in _build's twin
     if info > 0:
         return info
     cst[C_VALID] = 1.0
@@ -425,7 +426,6 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
             built_at = k
             turn = False
             builds += 1
-            cst[C_EXCESS] = 0.0
         else:
             status, dnorm, err = _solve(model, cache, cst, R, dx, turn, rot, weighted_scale, weighted)
             if status == 2:
@@ -446,7 +446,6 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
                 built_at = k
                 turn = False
                 builds += 1
-                cst[C_EXCESS] = 0.0
                 th = dnorm / dq_prev_n if dq_prev_n > 0.0 else 0.0
                 small = dnorm <= tol_q
             theta = th
