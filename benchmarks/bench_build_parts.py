@@ -39,6 +39,7 @@ from fmus.structural.assembly import BoomStructure, StructuralConfig, Structural
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 import bench_kernels_ab                                                             # noqa: E402
+import bench_step_parts                                                             # noqa: E402
 
 SPIN_3RPM = 3.0 * 2.0 * np.pi / 60.0
 
@@ -186,23 +187,7 @@ def main(argv=None):
         lay = arrays[21]
         q, v, lam, t = st.q.copy(), st.v.copy(), st.lam.copy(), st.t
         values, scale, factor = _loops(k, k.lu, k.bk, arrays)
-
-        @njit
-        def builds(N, ip, fp, arrays, held, tb, cache, cst, q, v, lam, t, h):
-            l, inertia = k._at(ip, fp, arrays, held, tb, t)
-            info = 0
-            for _ in range(N):
-                info += k._build(ip, fp, arrays, held, tb, cache, cst, q, v, lam, t, h, l, inertia)
-            return info
-
-        @njit
-        def solves(N, arrays, cache, cst, R, dx, rot, scale, check):
-            x = 0.0
-            for _ in range(N):
-                if check:
-                    cst[k.C_PENDING] = 1.0
-                x += k._solve(arrays, cache, cst, R, dx, False, rot, scale, True)[1]
-            return x
+        builds, solves = bench_step_parts.build_and_solve_loops(k)
 
         Nb = max(50, 20000 // n)
         _, vals, diag = values(1, ip, fp, arrays, held, tb, q, lam, t, h)

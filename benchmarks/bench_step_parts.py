@@ -30,6 +30,29 @@ SPIN_3RPM = 3.0 * 2.0 * np.pi / 60.0
 PER_SUB_STEP = {"residual": 4.3, "build": 0.33, "solve": 3.3, "check": 0.33}   # section-4, 10 elements, 10 s
 
 
+def build_and_solve_loops(k):
+    """Compiled loops over the step kernel module k (step_nb): ``builds(N, ...)`` calls ``_build`` N times (the
+    sum of their infos), ``solves(N, ..., check)`` calls ``_solve`` N times, with ``check`` the backward-error
+    check of every solve (the sum of the increments' norms)."""
+    @njit
+    def builds(N, ip, fp, arrays, held, tb, cache, cst, q, v, lam, t, h):
+        l, inertia = k._at(ip, fp, arrays, held, tb, t)
+        info = 0
+        for _ in range(N):
+            info += k._build(ip, fp, arrays, held, tb, cache, cst, q, v, lam, t, h, l, inertia)
+        return info
+
+    @njit
+    def solves(N, arrays, cache, cst, R, dx, rot, scale, check):
+        x = 0.0
+        for _ in range(N):
+            if check:
+                cst[k.C_PENDING] = 1.0
+            x += k._solve(arrays, cache, cst, R, dx, False, rot, scale, True)[1]
+        return x
+    return builds, solves
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--elements", type=int, default=10)
@@ -47,6 +70,8 @@ def main(argv=None):
     held = sa._inputs()
     q, v, a, lam, t = state.q.copy(), state.v.copy(), state.a.copy(), state.lam.copy(), state.t
 
+    builds, solves = build_and_solve_loops(k)
+
     @njit
     def residuals(N, ip, fp, arrays, held, tb, q, v, a, lam, t):
         l, inertia = k._at(ip, fp, arrays, held, tb, t)
@@ -60,14 +85,6 @@ def main(argv=None):
             k._residual_parts(ip, fp, arrays, held, tb, q, v, a, lam, t, l, inertia, f, Phi, cf, Ma, work)
             x += lu.residual(Ma, f, cf, Phi, floor, R, 1e-6, 1e-6, 1.0)[2]
         return x
-
-    @njit
-    def builds(N, ip, fp, arrays, held, tb, cache, cst, q, v, lam, t, h):
-        l, inertia = k._at(ip, fp, arrays, held, tb, t)
-        info = 0
-        for _ in range(N):
-            info += k._build(ip, fp, arrays, held, tb, cache, cst, q, v, lam, t, h, l, inertia)
-        return info
 
     @njit
     def values(N, ip, fp, arrays, held, tb, q, v, lam, t):
@@ -103,15 +120,6 @@ def main(argv=None):
         x = 0.0
         for _ in range(N):
             x += k.bk.element_forces(q, ip[k.I_OFF], ip[k.I_N], l, Kg, K0, A, arrays[15], True)[1][0, 0, 0]
-        return x
-
-    @njit
-    def solves(N, arrays, cache, cst, R, dx, rot, scale, check):
-        x = 0.0
-        for _ in range(N):
-            if check:
-                cst[k.C_PENDING] = 1.0
-            x += k._solve(arrays, cache, cst, R, dx, False, rot, scale, True)[1]
         return x
 
     def best(fn, *fn_args, N):
