@@ -201,16 +201,19 @@ def test_compiled_solve_refines_a_sloppy_factorisation_and_fails_a_bad_one():
 
 @needs_numba
 def test_compiled_turned_solve_is_the_turned_matrix_solve():
-    """solve_turned(b, tri, rot) = Q A^-1 Q^T b (GeneralizedAlpha._solve on the numpy path), and its dnorm the
-    weighted max of the coordinates' part: against the numpy reference to 1e-12 relative."""
+    """solve_turned(b, tri, rot) = Q A^-1 Q^T b with a different rotation per triple (GeneralizedAlpha._solve on
+    the numpy path), and its dnorm the weighted max of the coordinates' part: against the numpy reference to
+    1e-12 relative."""
     layout, values, diag_S = _boom_matrices()[0]
     model = BoomStructure(StructuralConfig(hub="free", spin_rate=SPIN_3RPM, thermal_loads=False))
     tri = np.ascontiguousarray(model.problem.rotating_triples, dtype=np.int64)
     ref = ss._BandedFactorization(layout, values, diag_S, True)
     fac = ss._BandedFactorization(layout, values, diag_S, True, KN)
-    c, s = np.cos(0.3), np.sin(0.3)
-    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s],
-                                                                             [0.0, s, c]])
+    rot = np.empty((len(tri), 3, 3))
+    for k, a in enumerate(np.linspace(0.05, 0.6, len(tri))):      # every triple turned by its own rotation
+        c, s = np.cos(a), np.sin(a)
+        rot[k] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s],
+                                                                                    [0.0, s, c]])
 
     class P:
         rotating_triples = tri

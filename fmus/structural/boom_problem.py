@@ -175,6 +175,12 @@ class _BoomProblem:
         # joint's position rows r_1 - (r_i + r_j)/2 - R u; the other constraints are scalar products
         N, r = model.n_coords, (6 if model.hub_free else 0)
         self.rotating_triples = np.concatenate([np.arange(N).reshape(-1, 3), N + r + np.arange(3)[None, :]])
+        # the frame each triple turns with (``frames``): 0 the hub's (its coordinates, the joint's rows), 1 + j
+        # node j's triad [r_x, r_y, r_z] (its four vectors)
+        off = model.beam_slice.start
+        groups = np.zeros(len(self.rotating_triples), dtype=np.int64)
+        groups[off // 3:N // 3] = 1 + np.arange(N // 3 - off // 3) // 4
+        self.rotating_groups = groups
         self._t_cache = None
         self._kt_parts = None      # (temperature key, (B0, B1, B2)): KT8(l) = l B0 + B1 + B2 / l
         self._kt_cache = None      # (l, KT8): the thermal matrix of the current temperatures at length l
@@ -373,11 +379,26 @@ class _BoomProblem:
                                   nb.form_b, nb.hessian_nonzero, nb.width, nb.G_nonzero, nb.fixed_mass_values,
                                   nb.slot, nb.nnz, nb.diag_slots)
 
+    def frames(self, q, t):
+        """(1 + nodes, 3, 3): the hub frame (``rotation``; the identity for a clamped hub), then every node's
+        triad [r_x, r_y, r_z] at q, the frames of ``rotating_groups``.
+
+        generalized_alpha turns a reused iteration matrix triple by triple with these frames
+        (GeneralizedAlpha._rotation): the craft spins, and the boom's nodes turn with their elastic swing on top
+        of it, which the stiff axial and cross-section rows of a one-step-old matrix see (docs/performance.md).
+        """
+        m = self.m
+        nn = m.n_nodes
+        F = np.empty((1 + nn, 3, 3))
+        hub = self.rotation(q, t)
+        F[0] = np.eye(3) if hub is None else hub
+        F[1:] = q[m.beam_slice].reshape(nn, 4, 3)[:, 1:, :].transpose(0, 2, 1)
+        return F
+
     def rotation(self, q, t):
         """Hub frame [u, v, (r_j - r_i)/L-bar] (3 x 3) at (q, t), or None for a clamped hub.
 
-        generalized_alpha turns a reused iteration matrix with the hub (GeneralizedAlpha._rotation): the
-        whole craft spins, and a one-step-old matrix is only a good one once turned.
+        The first of ``frames``.
         """
         m = self.m
         if m.config.hub == "clamped":

@@ -27,7 +27,8 @@ _CONSTANTS = {"SLACK": StepController, "SAFETY": StepController, "GROW_MAX": Ste
               "THETA_DIVERGE": GeneralizedAlpha, "ROUNDOFF_FACTOR": GeneralizedAlpha,
               "NOISE_FACTOR": GeneralizedAlpha, "NOISE_TOL_FRACTION": GeneralizedAlpha,
               "EXTRAPOLATE_MIN_DALPHA": GeneralizedAlpha, "ROTATION_NEGLIGIBLE": GeneralizedAlpha,
-              "H_RELATIVE_MATCH": GeneralizedAlpha, "REFRESH_BASE": GeneralizedAlpha}
+              "H_RELATIVE_MATCH": GeneralizedAlpha, "REFRESH_BASE": GeneralizedAlpha,
+              "ORTHONORMAL_SWEEPS": GeneralizedAlpha}
 
 
 def _f(x):
@@ -93,12 +94,12 @@ class CompiledAdvance:
             _f(nb.form_b), _f(nb.form_c), _f(nb.sgn), _f(nb.hessian_nonzero), _i(nb.G_nonzero),
             _f(nb.fixed_mass_values), _i(nb.slot), _i(nb.diag_slots), lay.packed(k.lu),
             _i(problem.rotating_triples), _f(fixed), _f(slope), _f(nb.c), _f(nb.psipsi),
-            _f(k.bk.pair_parts(nb.Ak, nb.sgn)))
+            _f(k.bk.pair_parts(nb.Ak, nb.sgn)), _i(problem.rotating_groups))
         self.time_buffers = (np.zeros_like(nb.Kg), np.zeros_like(nb.K0), np.zeros((8, 8)), np.zeros_like(nb.T8),
                              np.zeros((8, 8)), np.zeros_like(nb.A), np.zeros(k.T_SIZE))
         N = nc + m
         self.cache = (np.zeros((N, 2 * lay.kl + lay.ku + 1)), np.zeros(2 * N, dtype=np.int64), np.ones(N),
-                      np.zeros(2 + N + len(lay.rows)), np.zeros(nc), np.eye(3))
+                      np.zeros(2 + N + len(lay.rows)), np.zeros(nc), np.zeros((1 + model.n_nodes, 3, 3)))
         self.cst = np.zeros(k.C_SIZE)
         self._no_jerk = np.zeros(nc)
         self._torque_flag = np.zeros(1)

@@ -35,9 +35,10 @@ numpy code (``_step_numpy``) being the reference and the fallback.  For the boom
 Newton starts from the quadratic through the last three positions (``_predict``): extrapolating the
 boom's 1e9 m/s^2 gradient accelerations made Newton fail.  Modified Newton keeps the LU across iterations
 and steps and refreshes it when the observed contraction predicts more than ``REFRESH_ITERATIONS`` further
-iterations and the matrix has cost more iterations than a build (``_refresh_due``); a problem with a body
-frame (``rotation``, ``rotating_triples``) has a reused LU turned with it (``_rotation``), or a spinning craft
-would need a new matrix every step.  Measured figures behind these
+iterations and the matrix has cost more iterations than a build (``_refresh_due``); a problem with frames
+(``frames``, ``rotating_triples``, ``rotating_groups``) has a reused LU turned with them (``_rotation``), each
+triple with its own frame's rotation, or a spinning craft, and a boom swinging elastically, would need a new
+matrix every few steps.  Measured figures behind these
 choices: fmus/structural/README.md.
 
 Convergence (``_NewtonMonitor``; all three must hold, relative so that the boom's EA/EI ~ 2e4 does not put
@@ -91,9 +92,10 @@ class DAEProblem(Protocol):
     values on that layout, factored by the banded LU.  ``constraint_residual(q, t, lam) -> (Phi, Phi_q^T lam)``
     and ``mass_product(a, t) -> M(t) a`` give the Newton residual without sparse matrices; with all three the
     compiled step applies, which hands the problem views of one work array per step (they change between
-    calls: a problem keeps no reference to its arguments).  ``rotation(q, t) -> (3, 3)`` (orthonormal body
-    frame, or None) with ``rotating_triples`` ((k, 3) indices of the unknowns [q, lam] that are components of
-    one global 3-vector) lets a reused LU turn with the body.
+    calls: a problem keeps no reference to its arguments).  ``frames(q, t) -> (g, 3, 3)`` (invertible frames
+    that turn with parts of the body: a body frame, a node's triad) with ``rotating_triples`` ((k, 3) indices of
+    the unknowns [q, lam] that are components of one global 3-vector) and ``rotating_groups`` ((k,): the frame
+    each triple turns with) lets a reused LU turn with the body, triple by triple.
     """
 
     n_coords: int
@@ -114,6 +116,16 @@ def _banded(problem):
 def _compiled_problem(problem):
     """True if the compiled step applies: banded matrix values, ``mass_product`` and ``constraint_residual``."""
     return _banded(problem) and hasattr(problem, "mass_product") and hasattr(problem, "constraint_residual")
+
+
+def _orthonormal(F, sweeps):
+    """The rotations nearest the nearly orthogonal F (g, 3, 3): ``sweeps`` Bjorck sweeps R <- R (3 I - R^T R) / 2
+    (quadratic: two leave a frame strained by e since the build O(e^4) from orthogonal); step_nb._orthonormal3
+    computes the same."""
+    R = F
+    for _ in range(sweeps):
+        R = 0.5 * (3.0 * R - R @ (np.swapaxes(R, 1, 2) @ R))
+    return R
 
 
 def _triples(problem):
@@ -402,6 +414,7 @@ class GeneralizedAlpha:
     NEWTON_TOL = 1e-10              # relative increment ||dq||/(1+||q||), and constraint residual / (1 + ||q||) [m]
     FORCE_TOL = 1e-8                # residual relative to the force level (lam to ~1e-8 of the largest force)
     MAX_NEWTON_ITERATIONS = 15      # more than this means the step is too large: reject and halve
+    ORTHONORMAL_SWEEPS = 2          # Bjorck sweeps of a turned frame (_rotation)
     REFRESH_ITERATIONS = 3          # refresh a reused matrix when more further iterations are predicted (README)
     THETA_DIVERGE = 2.0             # increments growing faster than this while the residual grows: Newton diverges
     REFRESH_COST = 10.0             # a matrix build in iterations (build / iteration 7-12 on the compiled path, README)
@@ -614,9 +627,9 @@ class GeneralizedAlpha:
             fac = _Factorization(S, Phi_q, self.equilibrate)
         t_b += self._counters["time_jacobian"] - jac0      # assembly of S counts as factorisation time
         # orientation of the problem's body frame at the evaluation point, for the turned reuse (_rotation)
-        fac.frame = None
-        if hasattr(problem, "rotation") and getattr(problem, "rotating_triples", None) is not None:
-            fac.frame = problem.rotation(q, t)
+        fac.frame = None            # the inverted frames at the evaluation point, for the turned reuse (_rotation)
+        if hasattr(problem, "frames") and getattr(problem, "rotating_triples", None) is not None:
+            fac.frame = np.linalg.inv(problem.frames(q, t))
         if getattr(fac, "floor_unit", None) is None:
             fac.floor_unit = floor[0] * np.abs(fac.diag_S * floor[1]) + DIAG_FLOOR
         self._counters["time_factorization"] += time.perf_counter() - t_b
@@ -696,30 +709,37 @@ class GeneralizedAlpha:
             self._excess + max(0.0, k + 1.0 + need - self.REFRESH_BASE) > self.refresh_cost
 
     def _rotation(self, problem, fac, q, t):
-        """Rotation (3 x 3) of the problem's body frame since ``fac`` was evaluated, or None (none or negligible).
+        """Per rotating triple (k, 3, 3), the rotation of its frame since ``fac`` was evaluated, or None (no
+        frames, or every rotation negligible).
 
         The iteration matrix of a rigidly turned configuration is the turned matrix, A(Q q) = Q A(q) Q^T
         (elastic forces and constraint Jacobians are objective; mass and the moving-mesh terms are scalar
-        (x) I3), so a reused LU is applied as x = Q A_old^-1 Q^T b (``_solve``).
+        (x) I3), so a reused LU is applied as x = Q A_old^-1 Q^T b (``_solve``).  Q is block-diagonal: each
+        triple turns with its group's frame, R_g = orth(F_g(q) F_g(q_b)^-1) (``_orthonormal``), the hub frame for
+        the hub and each node's triad for the node's vectors.  The node frames are the corotational
+        approximation: they follow the boom's elastic swing as well as the spin, which one body rotation does not
+        (after the deployment a one-step-old matrix turned with the hub alone leaves a residual 10x a fresh
+        one's in the stiff rows; docs/performance.md).
         """
-        frame = getattr(fac, "frame", None)
-        if frame is None:
+        inv = getattr(fac, "frame", None)
+        if inv is None:
             return None
-        rot = problem.rotation(q, t) @ frame.T
+        rot = _orthonormal(problem.frames(q, t) @ inv, self.ORTHONORMAL_SWEEPS)
         if np.abs(rot - np.eye(3)).max() <= self.ROTATION_NEGLIGIBLE:
             return None
-        return rot
+        return rot[problem.rotating_groups]
 
     @staticmethod
     def _solve(problem, fac, b, counters, rot):
-        """fac.solve(b), with the matrix turned by ``rot``: Q A^-1 Q^T b over problem.rotating_triples."""
+        """fac.solve(b), with the matrix turned by ``rot`` (k, 3, 3): Q A^-1 Q^T b over problem.rotating_triples,
+        triple k turned by rot[k]."""
         if rot is None:
             return fac.solve(b, counters)
         tri = problem.rotating_triples
         b = b.copy()
-        b[tri] = b[tri] @ rot                  # Q^T b, each 3-vector b_k -> rot^T b_k (row form)
+        b[tri] = np.einsum("ki,kij->kj", b[tri], rot)     # Q^T b, each 3-vector b_k -> rot_k^T b_k
         x = fac.solve(b, counters)
-        x[tri] = x[tri] @ rot.T                # Q x
+        x[tri] = np.einsum("kij,kj->ki", rot, x[tri])     # Q x
         return x
 
     def step(self, problem, state: AlphaState, h) -> tuple[AlphaState, StepInfo]:

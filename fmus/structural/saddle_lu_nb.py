@@ -330,8 +330,8 @@ CHECK, TURN, WEIGHTED = 1, 2, 4                         # flags of solve
 
 @njit(cache=True)
 def solve(lu, piv, lay, fl, b, x, tri, rot, scale, flags):
-    """x = A^-1 b (into x) for the factorisation of ``factor``; with flags & TURN the matrix turned by ``rot``,
-    x = Q A^-1 Q^T b over the 3-vectors ``tri``; with flags & CHECK the normwise backward error is checked and
+    """x = A^-1 b (into x) for the factorisation of ``factor``; with flags & TURN the matrix turned by ``rot``
+    (k, 3, 3), x = Q A^-1 Q^T b over the 3-vectors ``tri``, triple k turned by rot[k]; with flags & CHECK the normwise backward error is checked and
     refined once when above fl[1].  Returns (status, err, dnorm): status 0 ok, 1 refined, 2 still above the
     tolerance (or not finite) after the refinement; dnorm = max_i<n |x_i| (x scale_i with flags & WEIGHTED)."""
     n = lay[H_N]
@@ -345,14 +345,15 @@ def solve(lu, piv, lay, fl, b, x, tri, rot, scale, flags):
     a_csr = fl[2 + N:]
     turn = (flags & TURN) != 0
     src = b
-    if turn:                                        # Q^T b: each 3-vector b_k -> rot^T b_k
+    if turn:                                        # Q^T b: each 3-vector b_k -> rot_k^T b_k
         src = b.copy()
         for k in range(tri.shape[0]):
             i0, i1, i2 = tri[k, 0], tri[k, 1], tri[k, 2]
+            r = rot[k]
             b0, b1, b2 = src[i0], src[i1], src[i2]
-            src[i0] = b0 * rot[0, 0] + b1 * rot[1, 0] + b2 * rot[2, 0]
-            src[i1] = b0 * rot[0, 1] + b1 * rot[1, 1] + b2 * rot[2, 1]
-            src[i2] = b0 * rot[0, 2] + b1 * rot[1, 2] + b2 * rot[2, 2]
+            src[i0] = b0 * r[0, 0] + b1 * r[1, 0] + b2 * r[2, 0]
+            src[i1] = b0 * r[0, 1] + b1 * r[1, 1] + b2 * r[2, 1]
+            src[i2] = b0 * r[0, 2] + b1 * r[1, 2] + b2 * r[2, 2]
     be = np.empty(N)
     for i in range(N):
         be[i] = src[order[i]] * dp[i]
@@ -381,10 +382,11 @@ def solve(lu, piv, lay, fl, b, x, tri, rot, scale, flags):
     if turn:                                        # Q x
         for k in range(tri.shape[0]):
             i0, i1, i2 = tri[k, 0], tri[k, 1], tri[k, 2]
+            r = rot[k]
             x0, x1, x2 = x[i0], x[i1], x[i2]
-            x[i0] = x0 * rot[0, 0] + x1 * rot[0, 1] + x2 * rot[0, 2]
-            x[i1] = x0 * rot[1, 0] + x1 * rot[1, 1] + x2 * rot[1, 2]
-            x[i2] = x0 * rot[2, 0] + x1 * rot[2, 1] + x2 * rot[2, 2]
+            x[i0] = x0 * r[0, 0] + x1 * r[0, 1] + x2 * r[0, 2]
+            x[i1] = x0 * r[1, 0] + x1 * r[1, 1] + x2 * r[1, 2]
+            x[i2] = x0 * r[2, 0] + x1 * r[2, 1] + x2 * r[2, 2]
     dnorm = 0.0
     weighted = (flags & WEIGHTED) != 0
     for i in range(n):

@@ -203,7 +203,8 @@ class _BandedFactorization:
         return x
 
     def solve_turned(self, b, counters=None, tri=None, rot=None, scale=None, out=None):
-        """Compiled only: (x, dnorm) with x = Q A^-1 Q^T b (Q: ``rot`` on the 3-vectors ``tri``; None: x = A^-1 b)
+        """Compiled only: (x, dnorm) with x = Q A^-1 Q^T b (Q: ``rot`` (k, 3, 3), rot[k] on the 3-vector tri[k];
+        None: x = A^-1 b)
         and dnorm = max_i<n |x_i scale_i| (scale None: unweighted), checked as ``solve``; x written to ``out``
         if given."""
         t_a = time.perf_counter()
@@ -213,7 +214,7 @@ class _BandedFactorization:
         if rot is not None:
             flags |= kn.TURN
         else:
-            tri, rot = _NO_TRIPLES, _IDENTITY
+            tri, rot = _NO_TRIPLES, _NO_ROTATIONS
         if scale is not None:
             flags |= kn.WEIGHTED
         else:
@@ -232,7 +233,7 @@ class _BandedFactorization:
 
 
 _NO_TRIPLES = np.zeros((0, 3), dtype=np.int64)
-_IDENTITY = np.eye(3)
+_NO_ROTATIONS = np.zeros((0, 3, 3))      # no triple turned (the kernel's rot argument, typed (k, 3, 3))
 _NO_SCALE = np.zeros(0)
 
 

@@ -64,6 +64,7 @@ SLACK, SAFETY, GROW_MAX, GROW_MIN, KEEP, SHRINK_MIN, SHRINK_MAX = 1e-9, 0.8, 2.0
 ERROR_EXPONENT = -1.0 / 3.0
 THETA_DIVERGE, ROUNDOFF_FACTOR, NOISE_FACTOR, NOISE_TOL_FRACTION = 2.0, 10.0, 100.0, 1e-2
 EXTRAPOLATE_MIN_DALPHA, ROTATION_NEGLIGIBLE, H_RELATIVE_MATCH = 0.05, 1e-12, 1e-9
+ORTHONORMAL_SWEEPS = 2
 REFRESH_BASE = 2
 DIAG_FLOOR = 1e-300
 
@@ -147,14 +148,68 @@ def _hub(ip, fp, model, q, t):
 
 
 @njit(cache=True)
-def _frame(ip, fp, model, q, t, out):
-    """The hub frame [u, v, (r_j - r_i)/L-bar] (3 x 3) into out (_BoomProblem.rotation; not for a clamped hub)."""
+def _hub_frame(ip, fp, model, q, t, out):
+    """The hub frame [u, v, (r_j - r_i)/L-bar] (3 x 3) into out (_BoomProblem.rotation; for a clamped hub its fixed
+    placement's)."""
     qh = _hub(ip, fp, model, q, t)
     L = fp[F_HEIGHT]
     for i in range(3):
         out[i, 0] = qh[6 + i]
         out[i, 1] = qh[9 + i]
         out[i, 2] = (qh[3 + i] - qh[i]) / L
+
+
+@njit(cache=True)
+def _frames(ip, fp, model, q, t, out):
+    """_BoomProblem.frames into out (1 + nodes, 3, 3): the hub frame [u, v, (r_j - r_i)/L-bar] (the identity for
+    a clamped hub), then every node's triad [r_x, r_y, r_z]."""
+    if ip[I_HUB] == HUB_CLAMPED:
+        for i in range(3):
+            for j in range(3):
+                out[0, i, j] = 1.0 if i == j else 0.0
+    else:
+        _hub_frame(ip, fp, model, q, t, out[0])
+    off = ip[I_OFF]
+    for j in range(out.shape[0] - 1):
+        base = off + 12 * j
+        for c in range(3):
+            for i in range(3):
+                out[1 + j, i, c] = q[base + 3 * (c + 1) + i]
+
+
+@njit(cache=True)
+def _invert3(F, out):
+    """out = F^-1 (3 x 3) by cofactors."""
+    c00 = F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1]
+    c01 = F[1, 2] * F[2, 0] - F[1, 0] * F[2, 2]
+    c02 = F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]
+    det = F[0, 0] * c00 + F[0, 1] * c01 + F[0, 2] * c02
+    d = 1.0 / det
+    out[0, 0] = c00 * d
+    out[1, 0] = c01 * d
+    out[2, 0] = c02 * d
+    out[0, 1] = (F[0, 2] * F[2, 1] - F[0, 1] * F[2, 2]) * d
+    out[1, 1] = (F[0, 0] * F[2, 2] - F[0, 2] * F[2, 0]) * d
+    out[2, 1] = (F[0, 1] * F[2, 0] - F[0, 0] * F[2, 1]) * d
+    out[0, 2] = (F[0, 1] * F[1, 2] - F[0, 2] * F[1, 1]) * d
+    out[1, 2] = (F[0, 2] * F[1, 0] - F[0, 0] * F[1, 2]) * d
+    out[2, 2] = (F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]) * d
+
+
+@njit(cache=True)
+def _orthonormal3(R, work):
+    """R (3 x 3) in place <- ORTHONORMAL_SWEEPS Bjorck sweeps R (3 I - R^T R) / 2 (generalized_alpha._orthonormal)."""
+    for _ in range(ORTHONORMAL_SWEEPS):
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += R[k, i] * R[k, j]
+                work[i, j] = s                       # R^T R
+        for i in range(3):
+            r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
+            for j in range(3):
+                R[i, j] = 0.5 * (3.0 * R[i, j] - (r0 * work[0, j] + r1 * work[1, j] + r2 * work[2, j]))
 
 
 @njit(cache=True)
@@ -243,31 +298,46 @@ def _build(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t, h, l, inertia):
     cst[C_H] = h
     cst[C_PENDING] = 1.0                      # _SolveCheck: the first solve with a new LU is checked
     cst[C_ALWAYS] = 0.0
-    cst[C_HAS_FRAME] = 0.0
-    if ip[I_HUB] != HUB_CLAMPED:
-        _frame(ip, fp, model, q, t, frame)
-        cst[C_HAS_FRAME] = 1.0
+    now = np.empty(frame.shape)              # the frames at the evaluation point, kept inverted for _rotation
+    _frames(ip, fp, model, q, t, now)
+    for g in range(frame.shape[0]):
+        _invert3(now[g], frame[g])
+    cst[C_HAS_FRAME] = 1.0
     return 0
 
 
 @njit(cache=True)
 def _rotation(ip, fp, model, cache, cst, q, t, rot):
-    """GeneralizedAlpha._rotation: rot = R(q, t) frame^T into rot; False if there is no frame or it is negligible."""
+    """GeneralizedAlpha._rotation: per rotating triple k, rot[k] = orth(F_g(q, t) F_g^-1) of its group g (the
+    inverted frames of the build in cache[5]); False if there are no frames or every rotation is negligible."""
     if cst[C_HAS_FRAME] == 0.0:
         return False
-    frame = cache[5]
-    now = np.empty((3, 3))
-    _frame(ip, fp, model, q, t, now)
+    inv = cache[5]
+    groups = model[28]
+    G = inv.shape[0]
+    now = np.empty((G, 3, 3))
+    _frames(ip, fp, model, q, t, now)
+    R = np.empty((G, 3, 3))
+    work = np.empty((3, 3))
     big = 0.0
-    for i in range(3):
-        for j in range(3):
-            s = 0.0
-            for k in range(3):
-                s += now[i, k] * frame[j, k]
-            rot[i, j] = s
-            e = abs(s - (1.0 if i == j else 0.0))
-            if e > big:
-                big = e
+    for g in range(G):
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += now[g, i, k] * inv[g, k, j]
+                R[g, i, j] = s
+        _orthonormal3(R[g], work)
+        for i in range(3):
+            for j in range(3):
+                e = abs(R[g, i, j] - (1.0 if i == j else 0.0))
+                if e > big:
+                    big = e
+    for k in range(groups.size):
+        R_k = R[groups[k]]
+        for i in range(3):
+            for j in range(3):
+                rot[k, i, j] = R_k[i, j]
     return big > ROTATION_NEGLIGIBLE
 
 
@@ -373,7 +443,7 @@ def _attempt(ip, fp, model, inputs, tb, cache, cst, X, lam0, jerk, sv, t1, scale
     l, inertia = _at(ip, fp, model, inputs, tb, t1)
     have = cst[C_VALID] != 0.0 and abs(cst[C_H] - h) <= H_RELATIVE_MATCH * h
     built_at = -1
-    rot = np.eye(3)
+    rot = np.empty((model[22].shape[0], 3, 3))  # per rotating triple (_rotation)
     turn = _rotation(ip, fp, model, cache, cst, q, t1, rot) if have else False
     floor_unit = cache[4]
     R = np.empty(nc + lam.size)
@@ -647,7 +717,7 @@ def outputs(ip, fp, model, inputs, tb, q, v, t, out):
     A = _rows(model, tb, l)
     qh = _hub(ip, fp, model, q, t)
     frame = np.empty((3, 3))
-    _frame(ip, fp, model, q, t, frame)
+    _hub_frame(ip, fp, model, q, t, frame)
     tip = off + 12 * n
     for c in range(3):
         s = 0.0
@@ -729,11 +799,12 @@ def warm_up():
              np.zeros((3, rows, 64)), np.eye(12), np.zeros(12), np.zeros(1, dtype=i64), np.zeros(1, dtype=i64),
              np.zeros(1), np.zeros((m, 24)), np.zeros(m), np.ones(rows), np.zeros((1, m)), np.zeros(1, dtype=i64),
              np.ones(1), np.zeros(1, dtype=i64), np.arange(nc, dtype=i64), lay, np.zeros((0, 3), dtype=i64),
-             np.ones(nc), np.zeros(nc), np.zeros(rows), e8.copy(), np.zeros((5, 7, 252)))
+             np.ones(nc), np.zeros(nc), np.zeros(rows), e8.copy(), np.zeros((5, 7, 252)), np.zeros(0, dtype=i64))
     inputs = (np.zeros((3, n, 8, 8)), np.zeros(3), np.zeros(3), np.zeros(1))
     tb = (np.zeros((28, 36)), np.zeros(36), np.zeros((8, 8)), np.zeros((3, n, 8, 8)), np.zeros((8, 8)),
           np.zeros((rows, 64)), np.zeros(T_SIZE))
-    cache = (np.zeros((N, 1)), np.zeros(2 * N, dtype=i64), np.zeros(N), np.zeros(2 + 2 * N), np.zeros(nc), np.eye(3))
+    cache = (np.zeros((N, 1)), np.zeros(2 * N, dtype=i64), np.zeros(N), np.zeros(2 + 2 * N), np.zeros(nc),
+             np.zeros((n + 2, 3, 3)))
     q = np.zeros(nc)
     q[3:6] = 1.0
     outputs(ip, fp, model, inputs, tb, q, q, 0.0, np.zeros(O_SIZE))
