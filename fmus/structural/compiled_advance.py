@@ -27,8 +27,7 @@ _CONSTANTS = {"SLACK": StepController, "SAFETY": StepController, "GROW_MAX": Ste
               "THETA_DIVERGE": GeneralizedAlpha, "ROUNDOFF_FACTOR": GeneralizedAlpha,
               "NOISE_FACTOR": GeneralizedAlpha, "NOISE_TOL_FRACTION": GeneralizedAlpha,
               "EXTRAPOLATE_MIN_DALPHA": GeneralizedAlpha, "ROTATION_NEGLIGIBLE": GeneralizedAlpha,
-              "H_RELATIVE_MATCH": GeneralizedAlpha, "REFRESH_BASE": GeneralizedAlpha,
-              "ORTHONORMAL_SWEEPS": GeneralizedAlpha}
+              "H_RELATIVE_MATCH": GeneralizedAlpha, "REFRESH_BASE": GeneralizedAlpha}
 
 
 def _f(x):

@@ -118,14 +118,32 @@ def _compiled_problem(problem):
     return _banded(problem) and hasattr(problem, "mass_product") and hasattr(problem, "constraint_residual")
 
 
-def _orthonormal(F, sweeps):
-    """The rotations nearest the nearly orthogonal F (g, 3, 3): ``sweeps`` Bjorck sweeps R <- R (3 I - R^T R) / 2
-    (quadratic: two leave a frame strained by e since the build O(e^4) from orthogonal); step_nb._orthonormal3
-    computes the same."""
-    R = F
-    for _ in range(sweeps):
-        R = 0.5 * (3.0 * R - R @ (np.swapaxes(R, 1, 2) @ R))
-    return R
+def _inverse3(F):
+    """F^-1 of a stack (g, 3, 3) by cofactors, elementwise in step_nb._invert3's order (bit for bit its result)."""
+    c00 = F[:, 1, 1] * F[:, 2, 2] - F[:, 1, 2] * F[:, 2, 1]
+    c01 = F[:, 1, 2] * F[:, 2, 0] - F[:, 1, 0] * F[:, 2, 2]
+    c02 = F[:, 1, 0] * F[:, 2, 1] - F[:, 1, 1] * F[:, 2, 0]
+    d = 1.0 / (F[:, 0, 0] * c00 + F[:, 0, 1] * c01 + F[:, 0, 2] * c02)
+    out = np.empty_like(F)
+    out[:, 0, 0] = c00 * d
+    out[:, 1, 0] = c01 * d
+    out[:, 2, 0] = c02 * d
+    out[:, 0, 1] = (F[:, 0, 2] * F[:, 2, 1] - F[:, 0, 1] * F[:, 2, 2]) * d
+    out[:, 1, 1] = (F[:, 0, 0] * F[:, 2, 2] - F[:, 0, 2] * F[:, 2, 0]) * d
+    out[:, 2, 1] = (F[:, 0, 1] * F[:, 2, 0] - F[:, 0, 0] * F[:, 2, 1]) * d
+    out[:, 0, 2] = (F[:, 0, 1] * F[:, 1, 2] - F[:, 0, 2] * F[:, 1, 1]) * d
+    out[:, 1, 2] = (F[:, 0, 2] * F[:, 1, 0] - F[:, 0, 0] * F[:, 1, 2]) * d
+    out[:, 2, 2] = (F[:, 0, 0] * F[:, 1, 1] - F[:, 0, 1] * F[:, 1, 0]) * d
+    return out
+
+
+def _product3(A, B):
+    """A B of two stacks (g, 3, 3), each entry summed left to right as step_nb._rotation does (no BLAS, no FMA)."""
+    out = np.empty_like(A)
+    for i in range(3):
+        for j in range(3):
+            out[:, i, j] = A[:, i, 0] * B[:, 0, j] + A[:, i, 1] * B[:, 1, j] + A[:, i, 2] * B[:, 2, j]
+    return out
 
 
 def _triples(problem):
@@ -414,7 +432,6 @@ class GeneralizedAlpha:
     NEWTON_TOL = 1e-10              # relative increment ||dq||/(1+||q||), and constraint residual / (1 + ||q||) [m]
     FORCE_TOL = 1e-8                # residual relative to the force level (lam to ~1e-8 of the largest force)
     MAX_NEWTON_ITERATIONS = 15      # more than this means the step is too large: reject and halve
-    ORTHONORMAL_SWEEPS = 2          # Bjorck sweeps of a turned frame (_rotation)
     REFRESH_ITERATIONS = 3          # refresh a reused matrix when more further iterations are predicted (README)
     THETA_DIVERGE = 2.0             # increments growing faster than this while the residual grows: Newton diverges
     REFRESH_COST = 10.0             # a matrix build in iterations (build / iteration 7-12 on the compiled path, README)
@@ -629,7 +646,7 @@ class GeneralizedAlpha:
         # orientation of the problem's body frame at the evaluation point, for the turned reuse (_rotation)
         fac.frame = None            # the inverted frames at the evaluation point, for the turned reuse (_rotation)
         if hasattr(problem, "frames") and getattr(problem, "rotating_triples", None) is not None:
-            fac.frame = np.linalg.inv(problem.frames(q, t))
+            fac.frame = _inverse3(problem.frames(q, t))
         if getattr(fac, "floor_unit", None) is None:
             fac.floor_unit = floor[0] * np.abs(fac.diag_S * floor[1]) + DIAG_FLOOR
         self._counters["time_factorization"] += time.perf_counter() - t_b
@@ -709,22 +726,24 @@ class GeneralizedAlpha:
             self._excess + max(0.0, k + 1.0 + need - self.REFRESH_BASE) > self.refresh_cost
 
     def _rotation(self, problem, fac, q, t):
-        """Per rotating triple (k, 3, 3), the rotation of its frame since ``fac`` was evaluated, or None (no
-        frames, or every rotation negligible).
+        """Per rotating triple (k, 3, 3), how its frame turned since ``fac`` was evaluated, or None (no frames, or
+        every turn negligible).
 
         The iteration matrix of a rigidly turned configuration is the turned matrix, A(Q q) = Q A(q) Q^T
         (elastic forces and constraint Jacobians are objective; mass and the moving-mesh terms are scalar
         (x) I3), so a reused LU is applied as x = Q A_old^-1 Q^T b (``_solve``).  Q is block-diagonal: each
-        triple turns with its group's frame, R_g = orth(F_g(q) F_g(q_b)^-1) (``_orthonormal``), the hub frame for
-        the hub and each node's triad for the node's vectors.  The node frames are the corotational
-        approximation: they follow the boom's elastic swing as well as the spin, which one body rotation does not
-        (after the deployment a one-step-old matrix turned with the hub alone leaves a residual 10x a fresh
-        one's in the stiff rows; docs/performance.md).
+        triple turns with its group's R_g = F_g(q) F_g(q_b)^-1, the hub frame's rotation for the hub and each
+        node's triad [r_x, r_y, r_z] for the node's vectors, i.e. the node's rotation and its (small) strain since
+        the build, under which a matrix transforms as F^-T A F^-1 (orthonormalising R_g, two Bjorck sweeps,
+        changed no count: 23 942 against 23 944 Newton iterations on the headline).  The node frames are the
+        corotational approximation: they follow the boom's elastic swing as well as the spin, which one body
+        rotation does not (after the deployment a one-step-old matrix turned with the hub alone leaves a
+        residual 10x a fresh one's in the stiff rows; docs/performance.md).
         """
         inv = getattr(fac, "frame", None)
         if inv is None:
             return None
-        rot = _orthonormal(problem.frames(q, t) @ inv, self.ORTHONORMAL_SWEEPS)
+        rot = _product3(problem.frames(q, t), inv)
         if np.abs(rot - np.eye(3)).max() <= self.ROTATION_NEGLIGIBLE:
             return None
         return rot[problem.rotating_groups]

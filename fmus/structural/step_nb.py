@@ -64,7 +64,6 @@ SLACK, SAFETY, GROW_MAX, GROW_MIN, KEEP, SHRINK_MIN, SHRINK_MAX = 1e-9, 0.8, 2.0
 ERROR_EXPONENT = -1.0 / 3.0
 THETA_DIVERGE, ROUNDOFF_FACTOR, NOISE_FACTOR, NOISE_TOL_FRACTION = 2.0, 10.0, 100.0, 1e-2
 EXTRAPOLATE_MIN_DALPHA, ROTATION_NEGLIGIBLE, H_RELATIVE_MATCH = 0.05, 1e-12, 1e-9
-ORTHONORMAL_SWEEPS = 2
 REFRESH_BASE = 2
 DIAG_FLOOR = 1e-300
 
@@ -197,22 +196,6 @@ def _invert3(F, out):
 
 
 @njit(cache=True)
-def _orthonormal3(R, work):
-    """R (3 x 3) in place <- ORTHONORMAL_SWEEPS Bjorck sweeps R (3 I - R^T R) / 2 (generalized_alpha._orthonormal)."""
-    for _ in range(ORTHONORMAL_SWEEPS):
-        for i in range(3):
-            for j in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += R[k, i] * R[k, j]
-                work[i, j] = s                       # R^T R
-        for i in range(3):
-            r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
-            for j in range(3):
-                R[i, j] = 0.5 * (3.0 * R[i, j] - (r0 * work[0, j] + r1 * work[1, j] + r2 * work[2, j]))
-
-
-@njit(cache=True)
 def _cross_half(tau, g, out, o, scale):
     """out[o:o+3] = scale (1/2) tau x g."""
     x = 0.5 * (tau[1] * g[2] - tau[2] * g[1])
@@ -308,8 +291,8 @@ def _build(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t, h, l, inertia):
 
 @njit(cache=True)
 def _rotation(ip, fp, model, cache, cst, q, t, rot):
-    """GeneralizedAlpha._rotation: per rotating triple k, rot[k] = orth(F_g(q, t) F_g^-1) of its group g (the
-    inverted frames of the build in cache[5]); False if there are no frames or every rotation is negligible."""
+    """GeneralizedAlpha._rotation: per rotating triple k, rot[k] = F_g(q, t) F_g^-1 of its group g (the inverted
+    frames of the build in cache[5]); False if there are no frames or every turn is negligible."""
     if cst[C_HAS_FRAME] == 0.0:
         return False
     inv = cache[5]
@@ -318,7 +301,6 @@ def _rotation(ip, fp, model, cache, cst, q, t, rot):
     now = np.empty((G, 3, 3))
     _frames(ip, fp, model, q, t, now)
     R = np.empty((G, 3, 3))
-    work = np.empty((3, 3))
     big = 0.0
     for g in range(G):
         for i in range(3):
@@ -327,17 +309,14 @@ def _rotation(ip, fp, model, cache, cst, q, t, rot):
                 for k in range(3):
                     s += now[g, i, k] * inv[g, k, j]
                 R[g, i, j] = s
-        _orthonormal3(R[g], work)
-        for i in range(3):
-            for j in range(3):
-                e = abs(R[g, i, j] - (1.0 if i == j else 0.0))
+                e = abs(s - (1.0 if i == j else 0.0))
                 if e > big:
                     big = e
     for k in range(groups.size):
-        R_k = R[groups[k]]
+        g = groups[k]
         for i in range(3):
             for j in range(3):
-                rot[k, i, j] = R_k[i, j]
+                rot[k, i, j] = R[g, i, j]
     return big > ROTATION_NEGLIGIBLE
 
 
