@@ -208,6 +208,75 @@ def test_pair_matrices_match_the_row_matrices(kernels, signs):
     assert _rel(Pt, ref) < REL_TOL
 
 
+@pytest.mark.parametrize("section, strain, hub, deployment, t", PROBLEM_CASES)
+def test_compiled_step_residual_is_the_per_call_kernels(kernels, section, strain, hub, deployment, t):
+    """step_nb._residual_parts (the compiled advance's residual: forces, hub torque, constraints on the gradient's
+    nonzeros only, M a) at random states, multipliers and inputs (tip force, hub torque): bit for bit the per-call
+    kernels beam_forces_into, constraint_residual_into (dense) and mass_product_into, which the integrator's Python
+    loop calls and test_problem_side_matches_numpy compares with numpy; on a free hub the hub rows (the torque:
+    step_nb._hub_torque against rigid_hub's numpy torque_generalized_force) to REL_TOL of the forces."""
+    cfg = StructuralConfig(elements=7, section=section, bending_strain=strain, hub=hub, deployment=deployment,
+                           spin_rate=SPIN_3RPM, thermal_loads=True)
+    compiled, reference, rng = _problem_pair(cfg)
+    sa = compiled.stepper
+    assert sa is not None
+    k = sa.k
+    pc = compiled.problem
+    held = sa._inputs()
+    ip, fp, arrays, tb = sa.ip, sa.fp, sa.model_arrays, sa.time_buffers
+    torque_on = bool(held[3][0] != 0.0)
+    assert torque_on == (hub == "free")         # _problem_pair holds a random hub torque on a free hub
+    for amplitude in (1e-3, 2e-2):
+        q = _random_state(reference, rng, amplitude)
+        v = rng.standard_normal(q.size)
+        a = 100.0 * rng.standard_normal(q.size)
+        lam = 1e3 * rng.standard_normal(reference.n_constraints)
+        l, inertia = k._at(ip, fp, arrays, held, tb, t)
+        nc, m = q.size, lam.size
+        f, cf, Ma, Phi = np.empty(nc), np.empty(nc), np.empty(nc), np.empty(m)
+        k._residual_parts(ip, fp, arrays, held, tb, q, v, a, lam, t, l, inertia, f, Phi, cf, Ma,
+                          k._residual_work(ip, m))
+        f_ref = pc.forces(q, v, t, False)[0]        # beam_forces, then rigid_hub's numpy torque on a free hub
+        if torque_on:
+            assert np.any(f_ref[:12] != 0.0)
+            assert _rel(f, f_ref) < REL_TOL
+            np.testing.assert_array_equal(f[12:], f_ref[12:])
+        else:
+            np.testing.assert_array_equal(f, f_ref)
+        Phi_ref, cf_ref = pc.constraint_residual(q, t, lam)
+        np.testing.assert_array_equal(Phi, Phi_ref)
+        np.testing.assert_array_equal(cf, cf_ref)
+        np.testing.assert_array_equal(Ma, pc.mass_product(a, t))
+
+
+def test_newton_residual_test_is_the_formula(kernels):
+    """saddle_lu_nb.residual (R = [s r, Phi], ||Phi||, F, res, ||r||) against its docstring's formula written in
+    numpy on random vectors (the same operations: equal bit for bit), with and without the floor (res = 0), and a
+    nan in any of the three force vectors reaching F and the test as numpy's max gives it."""
+    from fmus.structural import saddle_lu_nb as lu
+    rng = np.random.default_rng(3)
+    n, m = 40, 7
+    Ma, f, cf = (rng.standard_normal(n) * 10.0 ** rng.integers(-3, 3, n) for _ in range(3))
+    Phi = rng.standard_normal(m)
+    floor = rng.random(n)
+    s, force_tol, qscale = 3e-7, 1e-6, 1.7
+    for floor_unit in (floor, np.zeros(0)):
+        R = np.empty(n + m)
+        phi, F, res, rmax = lu.residual(Ma, f, cf, Phi, floor_unit, R, s, force_tol, qscale)
+        r = Ma + f + cf
+        F_ref = np.max(np.abs(Ma)) + np.max(np.abs(f)) + np.max(np.abs(cf))
+        np.testing.assert_array_equal(R, np.concatenate([s * r, Phi]))
+        assert (phi, F, rmax) == (np.max(np.abs(Phi)), F_ref, np.max(np.abs(r)))
+        res_ref = np.max(np.abs(r / (force_tol * F_ref + qscale * floor_unit))) if floor_unit.size else 0.0
+        assert res == res_ref
+    for x in (Ma, f, cf):
+        y = x.copy()
+        x[5] = np.nan
+        phi, F, res, rmax = lu.residual(Ma, f, cf, Phi, floor, np.empty(n + m), s, force_tol, qscale)
+        assert np.isnan(F) and np.isnan(res) and np.isnan(rmax) and not np.isnan(phi)
+        x[:] = y
+
+
 @pytest.mark.parametrize("section, strain, hub, deployment, t", PROBLEM_CASES[:3])
 def test_outputs_match_numpy(kernels, section, strain, hub, deployment, t):
     """BoomStructure.outputs on the compiled path (kinetic energy with the moving-mesh terms, strain energy) against

@@ -487,6 +487,56 @@ def mass_product_into(acc, off, n, M8, hub_free, hub_mass, tip0, tip_mass, out):
         out[tip0 + i] += tip_mass * acc[tip0 + i]
 
 
+def constraint_nonzeros(H_rows, H_cols, H_vals, form_b):
+    """The nonzero structure of the constraint gradient Gx = H x + b (m, 24) for ``constraint_residual_nz``: a tuple
+    (ptr (m + 1,), col (nz,), hptr (nz + 1,), hcol (nh,), hval (nh,), bval (nz,)): constraint k's nonzero entries
+    are ptr[k] <= e < ptr[k + 1], at x index col[e] (ascending), with the H entries hptr[e] <= h < hptr[e + 1]
+    (hval[h] x[hcol[h]], in the COO order of H_rows) and b entry bval[e].  Plain numpy, once per model."""
+    m = form_b.shape[0]
+    ptr, col, hptr, hcol, hval, bval = [0], [], [0], [], [], []
+    for k in range(m):
+        for p in range(24):
+            mine = np.flatnonzero(H_rows == 24 * k + p)          # ascending: the reference's summation order
+            if mine.size == 0 and form_b[k, p] == 0.0:
+                continue
+            col.append(p)
+            hcol.extend(H_cols[mine].tolist())
+            hval.extend(H_vals[mine].tolist())
+            hptr.append(len(hcol))
+            bval.append(form_b[k, p])
+        ptr.append(len(col))
+    i64 = lambda x: np.array(x, dtype=np.int64)                  # noqa: E731
+    return (i64(ptr), i64(col), i64(hptr), i64(hcol), np.array(hval, dtype=float), np.array(bval, dtype=float))
+
+
+@njit(cache=True)
+def constraint_residual_nz(q, qh, nb0, lam, nz, form_c, width, Phi, f):
+    """``constraint_residual_into`` on the gradient's nonzeros only (``constraint_nonzeros``): Phi and f
+    (overwritten) bit for bit as the dense loops give them (a skipped term is an exact zero, the others are summed
+    in the same order), ~100 products instead of ~1000."""
+    ptr, col, hptr, hcol, hval, bval = nz
+    x0 = 0.0
+    for i in range(f.size):
+        f[i] = x0
+    lead = 24 - width
+    for k in range(Phi.size):
+        s = 0.0
+        lk = lam[k]
+        for e in range(ptr[k], ptr[k + 1]):
+            p = col[e]
+            gx = 0.0
+            for h in range(hptr[e], hptr[e + 1]):
+                c = hcol[h]
+                gx += hval[h] * (qh[c] if c < 12 else q[nb0 + c - 12])
+            b = bval[e]
+            gx += b
+            xp = qh[p] if p < 12 else q[nb0 + p - 12]
+            s += (gx + b) * xp
+            if p >= lead:
+                f[p - lead] += lk * gx
+        Phi[k] = 0.5 * s + form_c[k]
+
+
 @njit(cache=True)
 def newton_residual(q, v, acc, lam, qh, off, l, Kg, K0, thermal, inertia, M8, T8, tip0, tip_force, hub_free, hub_mass,
                     tip_mass, H_rows, H_cols, H_vals, form_b, form_c, width, n_coords):

@@ -87,13 +87,15 @@ class CompiledAdvance:
         self.ip, self.fp = ip, fp
         model.error_scale(0.0)                      # builds its (fixed, slope) parts
         fixed, slope = model._error_scale_parts
+        pairs = _f(k.bk.pair_parts(nb.Ak, nb.sgn))
         self.model_arrays = (
             _f(nb.Kg_parts), _f(nb.K0_parts), _f(nb.S_sec), _f(nb.l_power), _f(nb.Mxi), _f(nb.phipsi),
             _f(nb.phiddot), _f(nb.Ak), _f(nb.hub_mass), _f(model.qh0), _i(nb.H_rows), _i(nb.H_cols), _f(nb.H_vals),
             _f(nb.form_b), _f(nb.form_c), _f(nb.sgn), _f(nb.hessian_nonzero), _i(nb.G_nonzero),
             _f(nb.fixed_mass_values), _i(nb.slot), _i(nb.diag_slots), lay.packed(k.lu),
             _i(problem.rotating_triples), _f(fixed), _f(slope), _f(nb.c), _f(nb.psipsi),
-            _f(k.bk.pair_parts(nb.Ak, nb.sgn)))
+            pairs, k.bk.constraint_nonzeros(nb.H_rows, nb.H_cols, nb.H_vals, nb.form_b),   # [k.M_CONSTRAINT_NZ]
+            np.zeros(pairs.shape[1:]))              # [k.M_PAIRS]: the pair matrices' buffer (step_nb._build)
         self.time_buffers = (np.zeros_like(nb.Kg), np.zeros_like(nb.K0), np.zeros((8, 8)), np.zeros_like(nb.T8),
                              np.zeros((8, 8)), np.zeros_like(nb.A), np.zeros(k.T_SIZE))
         N = nc + m

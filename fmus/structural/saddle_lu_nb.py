@@ -477,21 +477,31 @@ def start(W, q, v, acc, a, dq_last, dq_prev, c, history):
 def residual(Ma, f, cf, Phi, floor_unit, R, s, force_tol, qscale):
     """Newton residual r = M a + f + Phi_q^T lam into R = [s r, Phi]; returns (||Phi||, F, res, ||r||) with
     F = ||M a|| + ||f|| + ||Phi_q^T lam|| and res = max_i |r_i| / (force_tol F + qscale floor_i) (0 if
-    floor_unit is empty), all infinity norms."""
+    floor_unit is empty), all infinity norms (a nan anywhere gives nan, as numpy's max does).  Two passes: the
+    three norms, r and R in one, the test (which needs F) in the second."""
     n = Ma.size
-    F = _amax(Ma) + _amax(f) + _amax(cf)
-    den0 = force_tol * F
-    res = 0.0
+    am = af = ac = 0.0
     rmax = 0.0
-    test = floor_unit.size > 0
     for i in range(n):
-        r = Ma[i] + f[i] + cf[i]
+        x, y, z = Ma[i], f[i], cf[i]
+        r = x + y + z
         R[i] = s * r
+        x, y, z = abs(x), abs(y), abs(z)
+        if x > am or x != x:
+            am = x
+        if y > af or y != y:
+            af = y
+        if z > ac or z != z:
+            ac = z
         a = abs(r)
         if a > rmax or a != a:
             rmax = a
-        if test:
-            e = abs(r / (den0 + qscale * floor_unit[i]))
+    F = am + af + ac
+    den0 = force_tol * F
+    res = 0.0
+    if floor_unit.size > 0:
+        for i in range(n):
+            e = abs((Ma[i] + f[i] + cf[i]) / (den0 + qscale * floor_unit[i]))
             if e > res or e != e:
                 res = e
     phi = 0.0

@@ -46,8 +46,11 @@ S_SIZE = 7
 # ---- the LU cache's scalars, the time buffers' key
 C_VALID, C_H, C_PENDING, C_ALWAYS, C_HAS_FRAME, C_EXCESS = range(6)   # C_EXCESS: _refresh_due's account
 C_SIZE = 6
-T_VALID, T_L, T_LD, T_LDD, T_ROWS_VALID, T_ROWS_L = range(6)
-T_SIZE = 6
+T_VALID, T_L, T_LD, T_LDD, T_ROWS_VALID, T_ROWS_L, T_PAIRS_VALID, T_PAIRS_L = range(8)
+T_SIZE = 8
+# ---- model arrays appended after the 28 of the first layout (an older step_nb reads the ones it knows)
+M_CONSTRAINT_NZ = 28            # bk.constraint_nonzeros: the constraint gradient's nonzero structure
+M_PAIRS = 29                    # the pair matrices at the l of key[T_PAIRS_L] (a buffer, written by _build)
 # ---- statistics and the outcome
 (ST_STATUS, ST_STEPS, ST_REJECTED, ST_ERROR_REJECTED, ST_ITERATIONS, ST_FACTORIZATIONS, ST_MAX_PHI, ST_MIN_STEP,
  ST_MAX_STEP, ST_MAX_ERROR, ST_FAIL_T, ST_FAIL_H, ST_REASON, ST_R_K, ST_R_INC, ST_R_RES, ST_R_PHI, ST_R_THETA,
@@ -168,46 +171,45 @@ def _cross_half(tau, g, out, o, scale):
 
 @njit(cache=True)
 def _hub_torque(q, tau, L, f):
-    """f[:12] -= rigid_hub.torque_generalized_force(q[:12], tau, L)."""
-    w = np.empty(3)
-    for i in range(3):
-        w[i] = (q[3 + i] - q[i]) / L
-    Q = np.zeros(12)
-    Qw = np.empty(3)
-    _cross_half(tau, w, Qw, 0, 1.0)
-    for i in range(3):
-        Q[i] = -Qw[i] / L
-        Q[3 + i] = Qw[i] / L
-    _cross_half(tau, q[6:9], Q, 6, 1.0)
-    _cross_half(tau, q[9:12], Q, 9, 1.0)
-    for i in range(12):
-        f[i] -= Q[i]
+    """f[:12] -= rigid_hub.torque_generalized_force(q[:12], tau, L) (no arrays: 0.2 us were three allocations)."""
+    w0, w1, w2 = (q[3] - q[0]) / L, (q[4] - q[1]) / L, (q[5] - q[2]) / L
+    x = 0.5 * (tau[1] * w2 - tau[2] * w1)
+    y = 0.5 * (tau[2] * w0 - tau[0] * w2)
+    z = 0.5 * (tau[0] * w1 - tau[1] * w0)
+    f[0] -= -x / L
+    f[1] -= -y / L
+    f[2] -= -z / L
+    f[3] -= x / L
+    f[4] -= y / L
+    f[5] -= z / L
+    for o in (6, 9):
+        g0, g1, g2 = q[o], q[o + 1], q[o + 2]
+        f[o] -= 0.5 * (tau[1] * g2 - tau[2] * g1)
+        f[o + 1] -= 0.5 * (tau[2] * g0 - tau[0] * g2)
+        f[o + 2] -= 0.5 * (tau[0] * g1 - tau[1] * g0)
 
 
 @njit(cache=True)
 def _residual_parts(ip, fp, model, inputs, tb, q, v, a, lam, t, l, inertia, f, Phi, cf, Ma, work):
     """(f, Phi, Phi_q^T lam, M a) at t into the given arrays: _BoomProblem.forces / constraint_residual /
-    mass_product (compiled); work = (beam_forces' work arrays, constraint_residual's)."""
+    mass_product (compiled), bit for bit as the per-call kernels give them, the constraints on the gradient's
+    nonzeros only (bk.constraint_residual_nz); work = beam_forces_into's arrays (_residual_work)."""
     Kg, K0, M8, T8 = tb[0], tb[1], tb[2], tb[3]
-    hub_mass, H_rows, H_cols, H_vals, form_b, form_c = model[8], model[10], model[11], model[12], model[13], \
-        model[14]
     tip_force, hub_torque, torque_on = inputs[1], inputs[2], inputs[3][0] != 0.0
     off = ip[I_OFF]
-    bk.beam_forces_into(q, v, off, l, Kg, K0, ip[I_THERMAL] != 0, inertia, T8, ip[I_TIP0], tip_force, f, work[0])
+    bk.beam_forces_into(q, v, off, l, Kg, K0, ip[I_THERMAL] != 0, inertia, T8, ip[I_TIP0], tip_force, f, work)
     if ip[I_HUB] == HUB_FREE and torque_on:
         _hub_torque(q, hub_torque, fp[F_HEIGHT], f)
     qh = _hub(ip, fp, model, q, t)
-    bk.constraint_residual_into(q, qh, off, lam, H_rows, H_cols, H_vals, form_b, form_c, ip[I_WIDTH], Phi, cf,
-                                work[1])
-    bk.mass_product_into(a, off, ip[I_N], M8, ip[I_HUB] == HUB_FREE, hub_mass, ip[I_TIP0], fp[F_TIP_MASS], Ma)
+    bk.constraint_residual_nz(q, qh, off, lam, model[M_CONSTRAINT_NZ], model[14], ip[I_WIDTH], Phi, cf)
+    bk.mass_product_into(a, off, ip[I_N], M8, ip[I_HUB] == HUB_FREE, model[8], ip[I_TIP0], fp[F_TIP_MASS], Ma)
 
 
 @njit(cache=True)
 def _residual_work(ip, m):
     """The work arrays of _residual_parts (allocated once per step attempt, not per iteration)."""
     n = ip[I_N]
-    return ((np.empty((n, 8, 3)), np.empty((n, 28)), np.empty((n, 36)), np.empty((n, 8, 8))),
-            (np.empty(24), np.empty((m, 24))))
+    return np.empty((n, 8, 3)), np.empty((n, 28)), np.empty((n, 36)), np.empty((n, 8, 8))
 
 
 @njit(cache=True)
@@ -224,9 +226,12 @@ def _build(ip, fp, model, inputs, tb, cache, cst, q, v, lam, t, h, l, inertia):
     cM = (1.0 - am) / (1.0 - af) / (beta * h * h) * s
     cC = gamma / (beta * h) * s
     A = _rows(model, tb, l)
-    pair_parts = model[27]
-    Pt = np.empty((pair_parts.shape[1], pair_parts.shape[2]))
-    bk.pair_matrices(pair_parts, l, Pt)       # the tangent's Gauss-Newton part from the pair matrices at l
+    Pt = model[M_PAIRS]                       # the tangent's Gauss-Newton part from the pair matrices at l,
+    key = tb[6]                               # formed again only when l changed (as the row matrices)
+    if key[T_PAIRS_VALID] == 0.0 or key[T_PAIRS_L] != l:
+        bk.pair_matrices(model[27], l, Pt)
+        key[T_PAIRS_VALID] = 1.0
+        key[T_PAIRS_L] = l
     qh = _hub(ip, fp, model, q, t)
     off = ip[I_OFF]
     values, diag_S = bk.saddle_values(q, off, l, Kg, K0, A, sgn, ip[I_THERMAL] != 0, inertia, M8, T8, cM, cC, s, qh,
@@ -729,7 +734,9 @@ def warm_up():
              np.zeros((3, rows, 64)), np.eye(12), np.zeros(12), np.zeros(1, dtype=i64), np.zeros(1, dtype=i64),
              np.zeros(1), np.zeros((m, 24)), np.zeros(m), np.ones(rows), np.zeros((1, m)), np.zeros(1, dtype=i64),
              np.ones(1), np.zeros(1, dtype=i64), np.arange(nc, dtype=i64), lay, np.zeros((0, 3), dtype=i64),
-             np.ones(nc), np.zeros(nc), np.zeros(rows), e8.copy(), np.zeros((5, 7, 252)))
+             np.ones(nc), np.zeros(nc), np.zeros(rows), e8.copy(), np.zeros((5, 7, 252)),
+             bk.constraint_nonzeros(np.zeros(1, dtype=i64), np.zeros(1, dtype=i64), np.zeros(1), np.zeros((m, 24))),
+             np.zeros((7, 252)))
     inputs = (np.zeros((3, n, 8, 8)), np.zeros(3), np.zeros(3), np.zeros(1))
     tb = (np.zeros((28, 36)), np.zeros(36), np.zeros((8, 8)), np.zeros((3, n, 8, 8)), np.zeros((8, 8)),
           np.zeros((rows, 64)), np.zeros(T_SIZE))
