@@ -100,7 +100,7 @@ def main(argv=None):
     common = (n, q, v, lam, l, inertia, tb[0], tb[1], tb[2], tb[3], A, arrays, held, ip[k.I_OFF], ip[k.I_TIP0],
               ip[k.I_WIDTH], ip[k.I_NNZ])
     loops = {"old": _loops(old, *common), "new": _loops(new, *common)}
-    work = k._residual_work(ip, lam.size)[0]
+    work = (np.empty((n, 8, 3)), np.empty((n, 28)), np.empty((n, 36)), np.empty((n, 8, 8)))   # beam_forces_into's
     f = {tag: np.empty(q.size) for tag in loops}
     for tag, (fo, to, vo) in loops.items():
         fo(1, f[tag], work)

@@ -105,7 +105,8 @@ def main(argv=None):
         l, inertia = k._at(ip, fp, arrays, held, tb, t)
         Kg, K0, T8 = tb[0], tb[1], tb[3]
         f = np.empty(q.size)
-        work = k._residual_work(ip, lam.size)[0]
+        n = ip[k.I_N]
+        work = (np.empty((n, 8, 3)), np.empty((n, 28)), np.empty((n, 36)), np.empty((n, 8, 8)))
         x = 0.0
         for _ in range(N):
             k.bk.beam_forces_into(q, v, ip[k.I_OFF], l, Kg, K0, True, inertia, T8, ip[k.I_TIP0], held[1], f, work)

@@ -513,11 +513,10 @@ def constraint_nonzeros(H_rows, H_cols, H_vals, form_b):
 def constraint_residual_nz(q, qh, nb0, lam, nz, form_c, width, Phi, f):
     """``constraint_residual_into`` on the gradient's nonzeros only (``constraint_nonzeros``): Phi and f
     (overwritten) bit for bit as the dense loops give them (a skipped term is an exact zero, the others are summed
-    in the same order), ~100 products instead of ~1000."""
+    in the same order); free hub: 84 of the 14 x 24 entries, ~260 multiplications instead of ~1100."""
     ptr, col, hptr, hcol, hval, bval = nz
-    x0 = 0.0
     for i in range(f.size):
-        f[i] = x0
+        f[i] = 0.0
     lead = 24 - width
     for k in range(Phi.size):
         s = 0.0

@@ -161,15 +161,6 @@ def _frame(ip, fp, model, q, t, out):
 
 
 @njit(cache=True)
-def _cross_half(tau, g, out, o, scale):
-    """out[o:o+3] = scale (1/2) tau x g."""
-    x = 0.5 * (tau[1] * g[2] - tau[2] * g[1])
-    y = 0.5 * (tau[2] * g[0] - tau[0] * g[2])
-    z = 0.5 * (tau[0] * g[1] - tau[1] * g[0])
-    out[o], out[o + 1], out[o + 2] = x * scale, y * scale, z * scale
-
-
-@njit(cache=True)
 def _hub_torque(q, tau, L, f):
     """f[:12] -= rigid_hub.torque_generalized_force(q[:12], tau, L) (no arrays: 0.2 us were three allocations)."""
     w0, w1, w2 = (q[3] - q[0]) / L, (q[4] - q[1]) / L, (q[5] - q[2]) / L
