@@ -34,13 +34,13 @@ H = 0.04
 
 
 def _copy(args):
-    """Fresh copies of the packed arguments (arrays and tuples of arrays; scalars as they are)."""
+    """Fresh copies of the packed arguments (arrays and tuples of arrays, nested; scalars as they are)."""
     out = []
     for x in args:
         if isinstance(x, np.ndarray):
             out.append(x.copy())
         elif isinstance(x, tuple):
-            out.append(tuple(y.copy() for y in x))
+            out.append(tuple(_copy(x)))
         else:
             out.append(x)
     return out

@@ -142,10 +142,13 @@ def _loops(k, lu_mod, bk_mod, arrays):
 def _checked_solves(lu_mod):
     """A compiled loop of lu_mod.solve with the backward-error check (flags CHECK), for the old/new comparison."""
 
+    # the rotations argument (unused without TURN): one per triple since the per-node turn, one (3, 3) before it
+    rot0 = np.zeros((0, 3, 3)) if "(k, 3, 3)" in (lu_mod.solve.__doc__ or "") else np.eye(3)
+
     @njit
     def fn(N, LU, piv, lay, fl, R, x, tri, n):
         s = 0.0
-        rot = np.eye(3)
+        rot = rot0
         scale = np.ones(n)
         for _ in range(N):
             s += lu_mod.solve(LU, piv, lay, fl, R, x, tri, rot, scale, lu_mod.CHECK)[1]
@@ -197,8 +200,9 @@ def main(argv=None):
         tb_ = _best(builds, (ip, fp, arrays, held, tb, cache, cst, q, v, lam, t, h), Nb, args.repeats)
         R = np.random.default_rng(1).standard_normal(q.size + lam.size)
         dx = np.empty_like(R)
-        t0 = _best(solves, (arrays, cache, cst, R, dx, np.eye(3), np.ones(q.size), False), 10 * Nb, args.repeats)
-        t1 = _best(solves, (arrays, cache, cst, R, dx, np.eye(3), np.ones(q.size), True), 10 * Nb, args.repeats)
+        no_rot = np.zeros((0, 3, 3))          # the solves are not turned
+        t0 = _best(solves, (arrays, cache, cst, R, dx, no_rot, np.ones(q.size), False), 10 * Nb, args.repeats)
+        t1 = _best(solves, (arrays, cache, cst, R, dx, no_rot, np.ones(q.size), True), 10 * Nb, args.repeats)
         print(f"| {n} | {q.size + lam.size} | {lay[k.lu.H_KL]}, {lay[k.lu.H_KU]} | {tv:.1f} | {ts:.1f} | "
               f"{tf - ts:.1f} | "
               f"{tb_:.1f} | {t0:.1f} | {t1:.1f} |")

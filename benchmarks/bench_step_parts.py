@@ -139,8 +139,9 @@ def main(argv=None):
     et = best(tangents, ip, fp, arrays, held, tb, q, v, lam, t, N=1000)
     R = np.random.default_rng(1).standard_normal(q.size + lam.size)
     dx = np.empty_like(R)
-    s0 = best(solves, arrays, cache, cst, R, dx, np.eye(3), np.ones(q.size), False, N=20000)
-    s1 = best(solves, arrays, cache, cst, R, dx, np.eye(3), np.ones(q.size), True, N=20000)
+    no_rot = np.zeros((0, 3, 3))              # the solves are not turned (the rotations' argument: one per triple)
+    s0 = best(solves, arrays, cache, cst, R, dx, no_rot, np.ones(q.size), False, N=20000)
+    s1 = best(solves, arrays, cache, cst, R, dx, no_rot, np.ones(q.size), True, N=20000)
     c = PER_SUB_STEP
     total = c["residual"] * r + c["build"] * b + c["solve"] * s0 + c["check"] * (s1 - s0)
     print(f"{n} elements, N = {q.size + lam.size} unknowns; CPU us per call (best of {args.repeats}):")
