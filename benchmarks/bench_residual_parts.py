@@ -161,23 +161,35 @@ def _pieces(k):
     out["build"] = build
 
     @njit
-    def values(N, ip, fp, arrays, held, tb, cache, cst, q, v, a, lam, t, h, R):
-        l, inertia = k._at(ip, fp, arrays, held, tb, t)
-        A = k._rows(arrays, tb, l)
-        qh = k._hub(ip, fp, arrays, q, t)
+    def matrix_values(ip, fp, arrays, tb, q, lam, t, h, l, inertia, A, Pt):
+        """bk.saddle_values at (q, lam, t) with step_nb._build's coefficients for the step h."""
         am, af, beta, gamma = fp[k.F_AM], fp[k.F_AF], fp[k.F_BETA], fp[k.F_GAMMA]
         s = beta * h * h
         cM = (1.0 - am) / (1.0 - af) / (beta * h * h) * s
         cC = gamma / (beta * h) * s
         off = ip[k.I_OFF]
+        qh = k._hub(ip, fp, arrays, q, t)
+        return bk.saddle_values(q, off, l, tb[0], tb[1], A, arrays[15], ip[k.I_THERMAL] != 0, inertia, tb[2], tb[3],
+                                cM, cC, s, qh, off, lam, arrays[10], arrays[11], arrays[12], arrays[13], arrays[16],
+                                ip[k.I_WIDTH], arrays[17], arrays[18], arrays[19], ip[k.I_NNZ], arrays[20], Pt)
+
+    @njit
+    def factor_values(fp, arrays, cache, vals, diag, h):
+        """lu.factor_into of the values into the cache, as step_nb._build calls it."""
+        LU, piv, d, fl, floor_unit, frame = cache
+        s = fp[k.F_BETA] * h * h
+        return lu.factor_into(vals, diag, arrays[21], True, k.ROUNDOFF_FACTOR * k.EPS / s, 1.0, fp[k.F_LINEAR_TOL],
+                              LU, piv, d, fl, floor_unit)
+
+    @njit
+    def values(N, ip, fp, arrays, held, tb, cache, cst, q, v, a, lam, t, h, R):
+        l, inertia = k._at(ip, fp, arrays, held, tb, t)
+        A = k._rows(arrays, tb, l)
         Pt = np.empty((arrays[27].shape[1], arrays[27].shape[2]))
         bk.pair_matrices(arrays[27], l, Pt)
         x = 0.0
         for _ in range(N):
-            vals, diag = bk.saddle_values(q, off, l, tb[0], tb[1], A, arrays[15], ip[k.I_THERMAL] != 0, inertia,
-                                          tb[2], tb[3], cM, cC, s, qh, off, lam, arrays[10], arrays[11], arrays[12],
-                                          arrays[13], arrays[16], ip[k.I_WIDTH], arrays[17], arrays[18], arrays[19],
-                                          ip[k.I_NNZ], arrays[20], Pt)
+            vals, diag = matrix_values(ip, fp, arrays, tb, q, lam, t, h, l, inertia, A, Pt)
             x += diag[0]
         return x
     out["values"] = values
@@ -186,24 +198,12 @@ def _pieces(k):
     def factor(N, ip, fp, arrays, held, tb, cache, cst, q, v, a, lam, t, h, R):
         l, inertia = k._at(ip, fp, arrays, held, tb, t)
         A = k._rows(arrays, tb, l)
-        qh = k._hub(ip, fp, arrays, q, t)
-        am, af, beta, gamma = fp[k.F_AM], fp[k.F_AF], fp[k.F_BETA], fp[k.F_GAMMA]
-        s = beta * h * h
-        cM = (1.0 - am) / (1.0 - af) / (beta * h * h) * s
-        cC = gamma / (beta * h) * s
-        off = ip[k.I_OFF]
         Pt = np.empty((arrays[27].shape[1], arrays[27].shape[2]))
         bk.pair_matrices(arrays[27], l, Pt)
-        vals, diag = bk.saddle_values(q, off, l, tb[0], tb[1], A, arrays[15], ip[k.I_THERMAL] != 0, inertia,
-                                      tb[2], tb[3], cM, cC, s, qh, off, lam, arrays[10], arrays[11], arrays[12],
-                                      arrays[13], arrays[16], ip[k.I_WIDTH], arrays[17], arrays[18], arrays[19],
-                                      ip[k.I_NNZ], arrays[20], Pt)
-        LU, piv, d, fl, floor_unit, frame = cache
-        coef = k.ROUNDOFF_FACTOR * k.EPS / (beta * h * h)
+        vals, diag = matrix_values(ip, fp, arrays, tb, q, lam, t, h, l, inertia, A, Pt)
         x = 0
         for _ in range(N):
-            x += lu.factor_into(vals, diag, arrays[21], True, coef, beta * h * h / s, fp[k.F_LINEAR_TOL], LU, piv,
-                                d, fl, floor_unit)
+            x += factor_values(fp, arrays, cache, vals, diag, h)
         return float(x)
     out["LU"] = factor
 
@@ -214,24 +214,13 @@ def _pieces(k):
     def sequence(N, ip, fp, arrays, held, tb, cache, cst, q, v, a, lam, t, h, R):
         l, inertia = k._at(ip, fp, arrays, held, tb, t)
         A = k._rows(arrays, tb, l)
-        am, af, beta, gamma = fp[k.F_AM], fp[k.F_AF], fp[k.F_BETA], fp[k.F_GAMMA]
-        s = beta * h * h
-        cM = (1.0 - am) / (1.0 - af) / (beta * h * h) * s
-        cC = gamma / (beta * h) * s
-        off = ip[k.I_OFF]
         Pt = np.empty((arrays[27].shape[1], arrays[27].shape[2]))
-        LU, piv, d, fl, floor_unit, frame = cache
-        coef = k.ROUNDOFF_FACTOR * k.EPS / (beta * h * h)
+        frame = cache[5]
         x = 0
         for _ in range(N):
             bk.pair_matrices(arrays[27], l, Pt)
-            qh = k._hub(ip, fp, arrays, q, t)
-            vals, diag = bk.saddle_values(q, off, l, tb[0], tb[1], A, arrays[15], ip[k.I_THERMAL] != 0, inertia,
-                                          tb[2], tb[3], cM, cC, s, qh, off, lam, arrays[10], arrays[11], arrays[12],
-                                          arrays[13], arrays[16], ip[k.I_WIDTH], arrays[17], arrays[18], arrays[19],
-                                          ip[k.I_NNZ], arrays[20], Pt)
-            x += lu.factor_into(vals, diag, arrays[21], True, coef, beta * h * h / s, fp[k.F_LINEAR_TOL], LU, piv,
-                                d, fl, floor_unit)
+            vals, diag = matrix_values(ip, fp, arrays, tb, q, lam, t, h, l, inertia, A, Pt)
+            x += factor_values(fp, arrays, cache, vals, diag, h)
             frames(ip, fp, arrays, q, t, frame)
         return float(x)
     out["pairs + values + LU + frame"] = sequence
