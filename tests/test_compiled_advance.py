@@ -270,3 +270,58 @@ def test_refresh_cost_account_is_kept_alike_and_saves_builds():
     its_old, builds_old, z_old = _cantilever_builds(True, 0.0)
     assert builds < builds_old
     assert np.max(np.abs(z - z_old)) <= 1e-6 * 0.01
+
+
+@pytest.mark.parametrize("hub", ["free", "clamped"])
+def test_turned_reuse_turns_every_triple_with_its_own_frame(hub):
+    """The reused LU's turn (GeneralizedAlpha._rotation, compiled step_nb._rotation): for a deployed, bent boom
+    turned rigidly by Q (every rotating triple: the free hub's coordinates and each node's four vectors), every
+    triple's rotation is Q (exact: the frames turn with the body), to 1e-12; and for a bend of one node's triad
+    only, that node's four triples turn and the others stay the identity.  Compiled and numpy agree bit for bit
+    (the decisions of test_compiled_advance_takes_the_python_loops_decisions rest on it)."""
+    from types import SimpleNamespace
+
+    from fmus.structural import generalized_alpha as ga
+    model = BoomStructure(StructuralConfig(hub=hub, spin_rate=SPIN_3RPM if hub == "free" else 0.0, elements=4,
+                                           thermal_loads=False))
+    problem, k, st = model.problem, model.stepper.k, model.stepper
+    t = 1.0
+    q = model.initial_state().alpha.q.copy()
+    q[model.beam_slice] += 1e-3 * np.sin(np.arange(model.beam_slice.stop - model.beam_slice.start))   # bent
+    c, s = np.cos(0.4), np.sin(0.4)
+    Q = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    turned = q.copy()
+    lo = 0 if hub == "free" else model.beam_slice.start     # a clamped hub's placement is not an unknown
+    turned[lo:] = (q[lo:].reshape(-1, 3) @ Q.T).ravel()
+    hub_expected = Q if hub == "free" else np.eye(3)      # a clamped hub's frame stays put
+    integrator = ga.GeneralizedAlpha()
+    fac = SimpleNamespace(frame=ga._inverse3(problem.frames(q, t)))
+    cache = list(st.cache)
+    inv = np.empty_like(st.cache[5])
+    now = np.empty_like(inv)
+    k._frames(st.ip, st.fp, st.model_arrays, q, t, now)
+    for g in range(now.shape[0]):
+        k._invert3(now[g], inv[g])
+    cache[5] = inv
+    cst = np.zeros(k.C_SIZE)
+    cst[k.C_HAS_FRAME] = 1.0
+    n_tri = len(problem.rotating_triples)
+    for case, q_new in (("rigid", turned), ("one node", None)):
+        if q_new is None:                        # node 2's triad bent by a small rotation about its r_x
+            q_new = q.copy()
+            b = model.beam_slice.start + 12 * 2
+            a = 1e-3
+            Rx = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+            q_new[b + 3:b + 12] = (q[b + 3:b + 12].reshape(3, 3) @ Rx.T).ravel()
+        rot = integrator._rotation(problem, fac, q_new, t)
+        rot_nb = np.empty((n_tri, 3, 3))
+        turn = k._rotation(st.ip, st.fp, st.model_arrays, tuple(cache), cst, q_new, t, rot_nb)
+        assert turn and rot is not None
+        assert np.array_equal(rot, rot_nb)
+        groups = problem.rotating_groups
+        for j in range(n_tri):
+            if case == "rigid":
+                expected = hub_expected if groups[j] == 0 else Q
+            else:
+                expected = Rx if groups[j] == 1 + 2 else np.eye(3)
+            assert np.abs(rot[j] - expected).max() <= 1e-12, (case, j, groups[j])
