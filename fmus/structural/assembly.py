@@ -39,6 +39,8 @@ from fmus.structural.structural_config import (StructuralConfig, StructuralInput
 
 KERNEL_MODULE = "beam_kernels_nb"   # the compiled problem side, loaded through jit_cache (its group: step_nb,
                                     # the whole advance, and saddle_lu_nb)
+_FLOAT64 = np.dtype(np.float64)
+_minimum, _add = np.minimum.reduce, np.add.reduce      # check_inputs' fast path
 H_MIN_FRACTION = 1.0 / 1024.0  # smallest sub-step as a fraction of solver.time_step before giving up
 H_MIN_FRACTION_ADAPTIVE = 2.0**-20   # the same with adaptive steps: the error control, not Newton, sets the
                                      # early steps (~1e-4 s for the 0.1 m start, whatever solver.time_step is)
@@ -76,6 +78,7 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         self.thermal = bool(c.thermal_loads)
         self.hub_free = c.hub == "free"
         self.n_nodes = n + 1
+        self._node_shape = (n + 1,)
         nb = 12 * (n + 1)
         off = 12 if self.hub_free else 0
         self.beam_slice = slice(off, off + nb)
@@ -269,11 +272,14 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         # any size sum to a finite or infinite value, nan or inf make it non-finite); the loops below name the
         # culprit of a failed test (and pass an overflowing sum of finite values).  Float arrays (what the FMU
         # passes) take one sum of their concatenation (4 us instead of 11-15: one reduction instead of five)
+        # The dtype test by identity (numpy's float64 descriptor is one object; an equal one that is not takes the
+        # general test) and the ufuncs' reduce without ndarray.min/sum's Python wrappers: ~1.5 us less per call
         try:
             T0, T1, T2, tip, torque = inputs.T0, inputs.T1, inputs.T2, inputs.tip_force, inputs.hub_torque
-            if (T0.dtype == T1.dtype == T2.dtype == tip.dtype == torque.dtype == np.float64
-                    and T0.shape == T1.shape == T2.shape == (self.n_nodes,) and T0.min() > 0.0
-                    and math.isfinite(np.concatenate((T0, T1, T2, tip, torque)).sum())):
+            f8 = _FLOAT64
+            if (T0.dtype is f8 and T1.dtype is f8 and T2.dtype is f8 and tip.dtype is f8 and torque.dtype is f8
+                    and T0.shape == T1.shape == T2.shape == self._node_shape and _minimum(T0) > 0.0
+                    and math.isfinite(_add(np.concatenate((T0, T1, T2, tip, torque))))):
                 return
         except (AttributeError, TypeError, ValueError):     # not float arrays, or not 1-D: the general test
             pass
@@ -326,23 +332,28 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         try:
             h_min = h * (H_MIN_FRACTION_ADAPTIVE if adaptive else H_MIN_FRACTION)
             tolerance = self.config.step_tolerance if adaptive else None
-            if self.stepper is not None:
-                alpha, stats = self.stepper.advance(state.alpha, t_end, h, h_min=h_min, tolerance=tolerance,
-                                                    max_attempts=max_attempts)
+            if self.stepper is not None:       # the counters as the kernel's list (no AdvanceStats: ~2 us)
+                stepper = self.stepper
+                alpha, c, _ = stepper.advance_counts(state.alpha, t_end, h, h_min, tolerance, max_attempts)
+                k = stepper.k
+                counts = (int(c[k.ST_ITERATIONS]), int(c[k.ST_REJECTED]), int(c[k.ST_ERROR_REJECTED]),
+                          int(c[k.ST_STEPS]))
             else:
                 alpha, stats = self.integrator.advance(self.problem, state.alpha, t_end, h, h_min=h_min,
                                                        tolerance=tolerance,
                                                        error_scale=self.error_scale if adaptive else None,
                                                        max_attempts=max_attempts)
+                counts = stats.newton_iterations, stats.rejected, stats.error_rejected, stats.steps
         except WorkBudgetExceeded as exc:
             raise StructuralWorkBudgetError(f"structural solver stopped: {exc}") from exc
         except NewtonFailure as exc:
             raise StructuralSolverError(f"structural solver failed: {exc}") from exc
-        if not np.isfinite(alpha.q).all():
+        # one reduction: a finite sum means finite entries; a non-finite one (nan, inf or an overflow of finite
+        # values) takes the entry-wise test
+        if not math.isfinite(_add(alpha.q)) and not np.isfinite(alpha.q).all():
             raise StructuralSolverError(f"structural solution is not finite at t={alpha.t}")
-        return StructuralState(alpha=alpha, newton_iterations=stats.newton_iterations,
-                               rejected_steps=stats.rejected, newton_failures=stats.rejected - stats.error_rejected,
-                               steps=stats.steps)
+        iterations, rejected, error_rejected, steps = counts
+        return StructuralState(alpha, iterations, rejected, rejected - error_rejected, steps)
 
     def error_scale(self, t):
         """Lever arm [m] that turns each coordinate's error into a material-point displacement.

@@ -210,10 +210,15 @@ class _BoomProblem:
             self._temperature_key = None
             self._hub_torque_on = False
             return
-        asf = np.asarray
-        self._temperature_key = (asf(inputs.T0, dtype=float).tobytes(), asf(inputs.T1, dtype=float).tobytes(),
-                                 asf(inputs.T2, dtype=float).tobytes())
-        self._hub_torque_on = bool(asf(inputs.hub_torque).any())
+        # the key is read only by the thermal matrix (thermal models); count_nonzero is numpy's cheapest "any"
+        # (no Python wrapper; nan counts as nonzero, as in any)
+        if self.m.thermal:
+            asf = np.asarray
+            self._temperature_key = (asf(inputs.T0, dtype=float).tobytes(), asf(inputs.T1, dtype=float).tobytes(),
+                                     asf(inputs.T2, dtype=float).tobytes())
+        else:
+            self._temperature_key = None
+        self._hub_torque_on = np.count_nonzero(inputs.hub_torque) > 0
 
     # ---- time-dependent data (length and the inertia matrices), cached per time
     def _at(self, t):

@@ -111,6 +111,8 @@ class CompiledAdvance:
         self._out = np.zeros(k.O_SIZE)
         # (state, packed inputs) whose outputs advance's call left in _out (one compiled call per fmi2DoStep)
         self._out_of = None
+        # (state, its six row objects, the array they are views of) of the state advance returned last
+        self._x_of = None
 
     def reset(self):
         """Forget the modified-Newton LU (a restored FMU state starts with a fresh matrix)."""
@@ -120,41 +122,63 @@ class CompiledAdvance:
         """GeneralizedAlpha.advance(model.problem, state, t_end, h, h_min=, tolerance=, error_scale=the model's
         lever arms if tolerance else None, max_attempts=) with the problem's held inputs."""
         k = self.k
-        inputs = self._inputs()
-        has_last, has_prev = state.dq_last is not None, state.dq_prev is not None
-        zero = self._no_jerk
-        # one new array per call: the returned state's rows are views of it (an earlier state is never written);
-        # one concatenation of the six rows (np.array of a tuple of arrays costs 2-3x more: it inspects the tuple)
-        X = np.concatenate((state.q, state.v, state.a, state.acc, state.dq_last if has_last else zero,
-                            state.dq_prev if has_prev else zero), dtype=float).reshape(6, -1)
-        if X.shape[1] != zero.shape[0]:
-            raise ValueError(f"the state has {X.size // 6} coordinates per row, the model {zero.shape[0]}")
-        lam = np.array(state.lam, dtype=float)
-        jerk = zero if state.jerk is None else np.ascontiguousarray(state.jerk, dtype=float)
-        sv = np.array((state.t, state.h_last, state.h_prev, state.h_next, has_last, has_prev,
-                       state.jerk is not None), dtype=float)
-        st = self.stats
-        t_start = time.perf_counter()
-        self._out_of = None
-        k.advance_outputs(self.ip, self.fp, self.model_arrays, inputs, self.time_buffers, self.cache, self.cst, X,
-                          lam, jerk, sv, float(t_end), float(h), float(h_min), float(tolerance or 0.0),
-                          -1 if max_attempts is None else int(max_attempts), st, self._out)
-        time_total = time.perf_counter() - t_start
-        c = st.tolist()
+        new, c, time_total = self.advance_counts(state, t_end, h, h_min, tolerance, max_attempts)
         stats = AdvanceStats(steps=int(c[k.ST_STEPS]), rejected=int(c[k.ST_REJECTED]),
                              newton_iterations=int(c[k.ST_ITERATIONS]), factorizations=int(c[k.ST_FACTORIZATIONS]),
                              max_constraint_norm=c[k.ST_MAX_PHI], min_step=c[k.ST_MIN_STEP], max_step=c[k.ST_MAX_STEP],
                              max_error=c[k.ST_MAX_ERROR], error_rejected=int(c[k.ST_ERROR_REJECTED]),
                              time_total=time_total)
+        return new, stats
+
+    def advance_counts(self, state: AlphaState, t_end, h, h_min, tolerance, max_attempts):
+        """``advance`` without its AdvanceStats: (new state, the kernel's stats as a list of floats (indexed by
+        step_nb.ST_*), wall seconds of the compiled call).  BoomStructure.advance's call (it reads four counters)."""
+        k = self.k
+        inputs = self._inputs()
+        has_last, has_prev = state.dq_last is not None, state.dq_prev is not None
+        zero = self._no_jerk
+        # one new array per call: the returned state's rows are views of it (an earlier state is never written).
+        # The state this stepper returned last, its rows untouched (the same objects): one copy of its array
+        # (0.5 us); any other state: one concatenation of the six rows (1.8 us; np.array of a tuple of arrays
+        # costs 2-3x more: it inspects the tuple).  The same values either way: rows the state does not hold
+        # (dq_last, dq_prev None) are zero
+        last = self._x_of
+        if (last is not None and last[0] is state and state.q is last[1] and state.v is last[2]
+                and state.a is last[3] and state.acc is last[4] and state.dq_last is last[5]
+                and state.dq_prev is last[6]):
+            X = last[7].copy()
+            if not has_last:
+                X[k.X_DQ_LAST] = 0.0
+            if not has_prev:
+                X[k.X_DQ_PREV] = 0.0
+        else:
+            X = np.concatenate((state.q, state.v, state.a, state.acc, state.dq_last if has_last else zero,
+                                state.dq_prev if has_prev else zero), dtype=float).reshape(6, -1)
+            if X.shape[1] != zero.shape[0]:
+                raise ValueError(f"the state has {X.size // 6} coordinates per row, the model {zero.shape[0]}")
+        lam = np.array(state.lam, dtype=float)
+        jerk = zero if state.jerk is None else np.ascontiguousarray(state.jerk, dtype=float)
+        sv = np.array((state.t, state.h_last, state.h_prev, state.h_next, has_last, has_prev,
+                       state.jerk is not None), dtype=float)
+        st = self.stats
+        self._out_of = None
+        t_start = time.perf_counter()
+        k.advance_outputs(self.ip, self.fp, self.model_arrays, inputs, self.time_buffers, self.cache, self.cst, X,
+                          lam, jerk, sv, float(t_end), float(h), float(h_min), float(tolerance or 0.0),
+                          -1 if max_attempts is None else int(max_attempts), st, self._out)
+        time_total = time.perf_counter() - t_start
+        c = st.tolist()
         if c[k.ST_STATUS] != k.OK:
             self._raise(int(c[k.ST_STATUS]), st, t_end, h_min, max_attempts)
         s = sv.tolist()
-        new = AlphaState(s[k.S_T], X[k.X_Q], X[k.X_V], X[k.X_A], X[k.X_ACC], lam,
-                         X[k.X_DQ_LAST] if s[k.S_HAS_LAST] else None, s[k.S_H_LAST], s[k.S_H_NEXT],
-                         X[k.X_DQ_PREV] if s[k.S_HAS_PREV] else None, s[k.S_H_PREV],
+        q, v, a, acc = X[k.X_Q], X[k.X_V], X[k.X_A], X[k.X_ACC]
+        dq_last = X[k.X_DQ_LAST] if s[k.S_HAS_LAST] else None
+        dq_prev = X[k.X_DQ_PREV] if s[k.S_HAS_PREV] else None
+        new = AlphaState(s[k.S_T], q, v, a, acc, lam, dq_last, s[k.S_H_LAST], s[k.S_H_NEXT], dq_prev, s[k.S_H_PREV],
                          state.jerk if s[k.S_HAS_JERK] else None)
         self._out_of = (new, inputs)        # self._out holds the outputs of this state with these inputs
-        return new, stats
+        self._x_of = (new, q, v, a, acc, dq_last, dq_prev, X)
+        return new, c, time_total
 
     def _inputs(self):
         """The held inputs as step_nb takes them (the thermal parts recomputed when the temperatures changed).
