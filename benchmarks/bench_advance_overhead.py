@@ -21,7 +21,8 @@ checkout whose boomsim is imported (default this one), so that two trees can be 
     model python    BoomStructure.advance with the stepper replaced by a no-op returning a fixed result (checks,
                     inputs, the finiteness test, StructuralState).
 
-Prints figures, asserts nothing.
+Then each of the dispatch's 18 arguments alone passed to a trivial @njit function (less an int's call): what
+its type check and unboxing cost, the tuples of arrays among them per array.  Prints figures, asserts nothing.
 """
 from __future__ import annotations
 
@@ -138,6 +139,29 @@ def main(argv=None):
     disp /= calls
     assert int(a[16][kernel.ST_STATUS]) == kernel.BUDGET
 
+    # what each argument's type check and unboxing costs: the argument alone passed to a trivial compiled function
+    # (numba's dispatcher as for advance_outputs), less the same call with an int
+    from numba import njit
+
+    @njit
+    def trivial(x):
+        return 0
+
+    def per_arg(x, reps=2000):
+        trivial(x)
+        b = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                trivial(x)
+            b = min(b, time.perf_counter() - t0)
+        return b / reps
+
+    names = ("ip", "fp", "model", "inputs", "time_buffers", "cache", "cst", "X", "lam", "jerk", "sv", "t_end", "h",
+             "h_min", "tolerance", "max_attempts", "stats", "out")
+    base = per_arg(0)
+    unbox = [(name, len(x) if isinstance(x, tuple) else 1, per_arg(x) - base) for name, x in zip(names, a)]
+
     def loop(f):
         def run():
             t0 = time.perf_counter()
@@ -209,6 +233,14 @@ def main(argv=None):
             ("BoomStructure.advance around the stepper (no-op stepper)", model_py)]
     for name, v in rows:
         print(f"| {name} | {1e6 * v:.1f} |")
+    print(f"\nthe dispatch's arguments one by one (each alone to a trivial compiled function, less an int's "
+          f"{1e6 * base:.2f} us):")
+    print("| argument | arrays | us |")
+    print("|---|---:|---:|")
+    for name, count, v in unbox:
+        if count > 1 or v > 0.05:
+            print(f"| {name} | {count} | {1e6 * v:.2f} |")
+    print(f"| sum of all 18 | {sum(c for _, c, _ in unbox)} | {1e6 * sum(v for _, _, v in unbox):.2f} |")
 
 
 def _time_calls(f, calls):

@@ -270,3 +270,53 @@ def test_refresh_cost_account_is_kept_alike_and_saves_builds():
     its_old, builds_old, z_old = _cantilever_builds(True, 0.0)
     assert builds < builds_old
     assert np.max(np.abs(z - z_old)) <= 1e-6 * 0.01
+
+
+@pytest.mark.parametrize("kw", [dict(hub="free", spin_rate=SPIN_3RPM),
+                                dict(hub="free", spin_rate=SPIN_3RPM, step_tolerance=0.0, time_step=0.005)])
+def test_the_returned_state_advanced_again_gives_the_bits_of_a_copied_state(kw):
+    """CompiledAdvance copies the array of the state it returned last (its rows are views of it) instead of
+    concatenating the rows; any other state is concatenated.  Reference: the same run from a deep copy of every
+    state (always the concatenation), expected bit for bit, including a state changed in place (the copy sees
+    it through the views) and one whose row was replaced by a new array (no longer the stepper's: concatenated)."""
+    import copy
+    a, b = (BoomStructure(StructuralConfig(thermal_loads=True, elements=4, **kw)) for _ in range(2))
+    assert a.stepper is not None and b.stepper is not None
+    sa = a.initial_state()
+    sb = copy.deepcopy(sa)
+    for k in range(1, 31):
+        t = 0.04 * k
+        if k == 10:                         # in place, on the view of the stepper's array
+            sa.alpha.v[5] += 1e-6
+            sb.alpha.v[5] += 1e-6
+        if k == 20:                         # a new array in place of a row
+            sa.alpha.q = sa.alpha.q + 1e-9
+            sb.alpha.q = sb.alpha.q + 1e-9
+        sa = a.advance(sa, t, _inputs(4, t))
+        sb = b.advance(copy.deepcopy(sb), t, _inputs(4, t))
+        for name in ("q", "v", "a", "acc", "lam", "dq_last", "dq_prev"):
+            assert np.array_equal(getattr(sa.alpha, name), getattr(sb.alpha, name)), (k, name)
+        assert (sa.alpha.t, sa.alpha.h_last, sa.alpha.h_next, sa.alpha.h_prev) == \
+            (sb.alpha.t, sb.alpha.h_last, sb.alpha.h_next, sb.alpha.h_prev)
+        assert (sa.steps, sa.newton_iterations, sa.rejected_steps, sa.newton_failures) == \
+            (sb.steps, sb.newton_iterations, sb.rejected_steps, sb.newton_failures)
+        oa, ob = a.outputs(sa), b.outputs(sb)
+        assert oa.keys() == ob.keys() and all(np.array_equal(oa[x], ob[x]) for x in oa)
+
+
+def test_advance_counts_are_the_advance_stats():
+    """BoomStructure.advance reads the kernel's counters from advance_counts; CompiledAdvance.advance builds its
+    AdvanceStats from the same list (reference: the stats of the same call on a second, identical model)."""
+    a, b = (BoomStructure(StructuralConfig(thermal_loads=True, elements=3, hub="free", spin_rate=SPIN_3RPM))
+            for _ in range(2))
+    k = a.stepper.k
+    alpha_a, alpha_b = a.initial_state().alpha, b.initial_state().alpha
+    for model in (a, b):
+        model.problem.inputs = _inputs(3, 0.04)
+    new_a, c, _ = a.stepper.advance_counts(alpha_a, 0.04, 0.04, 0.04 / 1024.0, 1e-6, None)
+    new_b, stats = b.stepper.advance(alpha_b, 0.04, 0.04, h_min=0.04 / 1024.0, tolerance=1e-6)
+    assert np.array_equal(new_a.q, new_b.q)
+    assert (int(c[k.ST_STEPS]), int(c[k.ST_REJECTED]), int(c[k.ST_ITERATIONS]), int(c[k.ST_FACTORIZATIONS]),
+            int(c[k.ST_ERROR_REJECTED])) == (stats.steps, stats.rejected, stats.newton_iterations,
+                                             stats.factorizations, stats.error_rejected)
+    assert stats.steps > 0 and stats.newton_iterations > 0
