@@ -53,6 +53,9 @@ def test_good_inputs_pass(model, inputs):
     (dict(tip_force=np.array([0.0, np.nan, 0.0])), "tip_force[2] is nan"),
     (dict(hub_torque=[0.0, 0.0, float("inf")]), "hub_torque[3] is inf"),
     (dict(T1=[0.0, float("nan"), 0.0]), "T1[2] is nan"),
+    # before: a (2,) force ran (the compiled kernel read a third component past its end), (1, 3) failed in numba
+    (dict(tip_force=np.zeros(2)), "tip_force must have 3 components (global x, y, z), got shape (2,)"),
+    (dict(hub_torque=np.zeros((1, 3))), "hub_torque must have 3 components (global x, y, z), got shape (1, 3)"),
 ])
 def test_bad_inputs_are_named(model, kw, message):
     with pytest.raises(ValueError) as err:

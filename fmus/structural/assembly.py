@@ -271,14 +271,15 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         # fast path (every advance call): the shapes, T0 > 0, and one finiteness test of a sum (finite values of
         # any size sum to a finite or infinite value, nan or inf make it non-finite); the loops below name the
         # culprit of a failed test (and pass an overflowing sum of finite values).  Float arrays (what the FMU
-        # passes) take one sum of their concatenation (4 us instead of 11-15: one reduction instead of five)
-        # The dtype test by identity (numpy's float64 descriptor is one object; an equal one that is not takes the
-        # general test) and the ufuncs' reduce without ndarray.min/sum's Python wrappers: ~1.5 us less per call
+        # passes) take one sum of their concatenation (one reduction instead of five), their dtype tested by
+        # identity (numpy's float64 descriptor is one object; an equal one that is not takes the general test),
+        # the ufuncs' reduce without ndarray.min/sum's Python wrappers (3.8 us a call, 4.4 before: docs/performance.md)
         try:
             T0, T1, T2, tip, torque = inputs.T0, inputs.T1, inputs.T2, inputs.tip_force, inputs.hub_torque
             f8 = _FLOAT64
             if (T0.dtype is f8 and T1.dtype is f8 and T2.dtype is f8 and tip.dtype is f8 and torque.dtype is f8
-                    and T0.shape == T1.shape == T2.shape == self._node_shape and _minimum(T0) > 0.0
+                    and T0.shape == T1.shape == T2.shape == self._node_shape and tip.shape == torque.shape == (3,)
+                    and _minimum(T0) > 0.0
                     and math.isfinite(_add(np.concatenate((T0, T1, T2, tip, torque))))):
                 return
         except (AttributeError, TypeError, ValueError):     # not float arrays, or not 1-D: the general test
@@ -286,7 +287,8 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         try:
             T0, T1, T2, tip, torque = (np.asarray(x, dtype=float) for x in (inputs.T0, inputs.T1, inputs.T2,
                                                                           inputs.tip_force, inputs.hub_torque))
-            if (T0.shape == T1.shape == T2.shape == (self.n_nodes,) and T0.min() > 0.0
+            if (T0.shape == T1.shape == T2.shape == (self.n_nodes,) and tip.shape == torque.shape == (3,)
+                    and T0.min() > 0.0
                     and math.isfinite(T0.sum() + T1.sum() + T2.sum() + tip.sum() + torque.sum())):
                 return
         except (TypeError, ValueError):
@@ -303,6 +305,8 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
                 raise ValueError(f"T0[{k + 1}] must be > 0 K, got {arr[k]}")
         for name in ("tip_force", "hub_torque"):
             arr = np.asarray(getattr(inputs, name), dtype=float)
+            if arr.shape != (3,):           # the compiled kernel reads three components, whatever it is given
+                raise ValueError(f"{name} must have 3 components (global x, y, z), got shape {arr.shape}")
             bad = np.flatnonzero(~np.isfinite(arr))
             if bad.size:
                 raise ValueError(f"{name}[{bad[0] + 1}] is {arr[bad[0]]}")
