@@ -11,13 +11,14 @@ checkout whose boomsim is imported (default this one), so that two trees can be 
     call            BoomStructure.advance, a new StructuralInputs of new arrays per call (what the FMU passes:
                     fmi2DoStep copies its inputs), and the same object every call (bench_exudyn_peer);
     kernel          step_nb.advance_outputs as CompiledAdvance calls it (timed around the compiled call);
-    dispatch        the same call with a work budget of 0 attempts: numba's type check and unboxing of the 17
+    dispatch        the same call with a work budget of 0 attempts: numba's type check and unboxing of the 18
                     arguments (tuples of ~30 arrays among them) and the call's set-up, no step;
     python          call - kernel in the same runs (new inputs): everything of the call but the compiled call;
     check_inputs, inputs setter
                     BoomStructure.check_inputs and BoomProblem.inputs = (new inputs each time);
-    stepper python  CompiledAdvance.advance with the compiled call replaced by a Python no-op (packing the state
-                    and inputs in, the stats and the AlphaState out);
+    stepper python  CompiledAdvance's call as BoomStructure.advance makes it (advance_counts where the tree has
+                    it, else advance) with the compiled call replaced by a Python no-op (packing the state and
+                    inputs in, the counters and the AlphaState out);
     model python    BoomStructure.advance with the stepper replaced by a no-op returning a fixed result (checks,
                     inputs, the finiteness test, StructuralState).
 
