@@ -3,9 +3,10 @@
 ``CompiledAdvance.advance`` has the signature, results and exceptions of ``GeneralizedAlpha.advance`` for the
 boom problem: it packs the model's constants once (``__init__``), the held inputs per call, the state in and out,
 and turns the kernel's status codes into the integrator's NewtonFailure / WorkBudgetExceeded with the same
-messages.  It is the production path of ``BoomStructure.advance`` when numba loads the structural kernels; the
-integrator's Python loop (``GeneralizedAlpha.advance``) stays the reference, on numpy or on the per-call
-kernels, and the fallback (tests/test_compiled_advance.py compares them).  The modified-Newton LU lives here,
+messages; ``advance_counts`` is the same call without the AdvanceStats (the kernel's counters as a list), which
+``BoomStructure.advance`` makes.  It is the production path of ``BoomStructure.advance`` when numba loads the
+structural kernels; the integrator's Python loop (``GeneralizedAlpha.advance``) stays the reference, on numpy or
+on the per-call kernels, and the fallback (tests/test_compiled_advance.py compares them).  The modified-Newton LU lives here,
 across calls; ``reset()`` drops it (what ``GeneralizedAlpha.reset_cache`` is for the Python loop).
 """
 from __future__ import annotations
