@@ -39,6 +39,8 @@ from fmus.structural.structural_config import (StructuralConfig, StructuralInput
 
 KERNEL_MODULE = "beam_kernels_nb"   # the compiled problem side, loaded through jit_cache (its group: step_nb,
                                     # the whole advance, and saddle_lu_nb)
+_FLOAT64 = np.dtype(np.float64)
+_minimum, _add = np.minimum.reduce, np.add.reduce      # check_inputs' fast path
 H_MIN_FRACTION = 1.0 / 1024.0  # smallest sub-step as a fraction of solver.time_step before giving up
 H_MIN_FRACTION_ADAPTIVE = 2.0**-20   # the same with adaptive steps: the error control, not Newton, sets the
                                      # early steps (~1e-4 s for the 0.1 m start, whatever solver.time_step is)
@@ -76,6 +78,7 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         self.thermal = bool(c.thermal_loads)
         self.hub_free = c.hub == "free"
         self.n_nodes = n + 1
+        self._node_shape = (n + 1,)
         nb = 12 * (n + 1)
         off = 12 if self.hub_free else 0
         self.beam_slice = slice(off, off + nb)
@@ -268,19 +271,24 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         # fast path (every advance call): the shapes, T0 > 0, and one finiteness test of a sum (finite values of
         # any size sum to a finite or infinite value, nan or inf make it non-finite); the loops below name the
         # culprit of a failed test (and pass an overflowing sum of finite values).  Float arrays (what the FMU
-        # passes) take one sum of their concatenation (4 us instead of 11-15: one reduction instead of five)
+        # passes) take one sum of their concatenation (one reduction instead of five), their dtype tested by
+        # identity (numpy's float64 descriptor is one object; an equal one that is not takes the general test),
+        # the ufuncs' reduce without ndarray.min/sum's Python wrappers (3.8 us a call, 4.4 before: docs/performance.md)
         try:
             T0, T1, T2, tip, torque = inputs.T0, inputs.T1, inputs.T2, inputs.tip_force, inputs.hub_torque
-            if (T0.dtype == T1.dtype == T2.dtype == tip.dtype == torque.dtype == np.float64
-                    and T0.shape == T1.shape == T2.shape == (self.n_nodes,) and T0.min() > 0.0
-                    and math.isfinite(np.concatenate((T0, T1, T2, tip, torque)).sum())):
+            f8 = _FLOAT64
+            if (T0.dtype is f8 and T1.dtype is f8 and T2.dtype is f8 and tip.dtype is f8 and torque.dtype is f8
+                    and T0.shape == T1.shape == T2.shape == self._node_shape and tip.shape == torque.shape == (3,)
+                    and _minimum(T0) > 0.0
+                    and math.isfinite(_add(np.concatenate((T0, T1, T2, tip, torque))))):
                 return
         except (AttributeError, TypeError, ValueError):     # not float arrays, or not 1-D: the general test
             pass
         try:
             T0, T1, T2, tip, torque = (np.asarray(x, dtype=float) for x in (inputs.T0, inputs.T1, inputs.T2,
                                                                           inputs.tip_force, inputs.hub_torque))
-            if (T0.shape == T1.shape == T2.shape == (self.n_nodes,) and T0.min() > 0.0
+            if (T0.shape == T1.shape == T2.shape == (self.n_nodes,) and tip.shape == torque.shape == (3,)
+                    and T0.min() > 0.0
                     and math.isfinite(T0.sum() + T1.sum() + T2.sum() + tip.sum() + torque.sum())):
                 return
         except (TypeError, ValueError):
@@ -297,6 +305,8 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
                 raise ValueError(f"T0[{k + 1}] must be > 0 K, got {arr[k]}")
         for name in ("tip_force", "hub_torque"):
             arr = np.asarray(getattr(inputs, name), dtype=float)
+            if arr.shape != (3,):           # the compiled kernel reads three components, whatever it is given
+                raise ValueError(f"{name} must have 3 components (global x, y, z), got shape {arr.shape}")
             bad = np.flatnonzero(~np.isfinite(arr))
             if bad.size:
                 raise ValueError(f"{name}[{bad[0] + 1}] is {arr[bad[0]]}")
@@ -326,23 +336,28 @@ class BoomStructure(InitialStateMixin, OutputsMixin):
         try:
             h_min = h * (H_MIN_FRACTION_ADAPTIVE if adaptive else H_MIN_FRACTION)
             tolerance = self.config.step_tolerance if adaptive else None
-            if self.stepper is not None:
-                alpha, stats = self.stepper.advance(state.alpha, t_end, h, h_min=h_min, tolerance=tolerance,
-                                                    max_attempts=max_attempts)
+            if self.stepper is not None:       # the counters as the kernel's list (no AdvanceStats: ~2 us)
+                stepper = self.stepper
+                alpha, c, _ = stepper.advance_counts(state.alpha, t_end, h, h_min, tolerance, max_attempts)
+                k = stepper.k
+                counts = (int(c[k.ST_ITERATIONS]), int(c[k.ST_REJECTED]), int(c[k.ST_ERROR_REJECTED]),
+                          int(c[k.ST_STEPS]))
             else:
                 alpha, stats = self.integrator.advance(self.problem, state.alpha, t_end, h, h_min=h_min,
                                                        tolerance=tolerance,
                                                        error_scale=self.error_scale if adaptive else None,
                                                        max_attempts=max_attempts)
+                counts = stats.newton_iterations, stats.rejected, stats.error_rejected, stats.steps
         except WorkBudgetExceeded as exc:
             raise StructuralWorkBudgetError(f"structural solver stopped: {exc}") from exc
         except NewtonFailure as exc:
             raise StructuralSolverError(f"structural solver failed: {exc}") from exc
-        if not np.isfinite(alpha.q).all():
+        # one reduction: a finite sum means finite entries; a non-finite one (nan, inf or an overflow of finite
+        # values) takes the entry-wise test
+        if not math.isfinite(_add(alpha.q)) and not np.isfinite(alpha.q).all():
             raise StructuralSolverError(f"structural solution is not finite at t={alpha.t}")
-        return StructuralState(alpha=alpha, newton_iterations=stats.newton_iterations,
-                               rejected_steps=stats.rejected, newton_failures=stats.rejected - stats.error_rejected,
-                               steps=stats.steps)
+        iterations, rejected, error_rejected, steps = counts
+        return StructuralState(alpha, iterations, rejected, rejected - error_rejected, steps)
 
     def error_scale(self, t):
         """Lever arm [m] that turns each coordinate's error into a material-point displacement.
