@@ -39,7 +39,9 @@ def _good(**kw):
     _good(T1=np.full(N, 1e308), T2=np.full(N, 1e308)),              # a sum that overflows, of finite values
 ])
 def test_good_inputs_pass(model, inputs):
-    model.check_inputs(inputs)
+    # the overflowing case: the fast path's one sum overflows (numpy warns of it) and the per-array test passes it
+    with np.errstate(over="ignore"):
+        model.check_inputs(inputs)
 
 
 @pytest.mark.parametrize("kw, message", [
