@@ -90,6 +90,8 @@ class _CompiledPath:
         self.H_vals = np.ascontiguousarray(H[rows, cols], dtype=float)
         self.form_b = np.ascontiguousarray(model.constraint_form_b, dtype=float)
         self.form_c = np.ascontiguousarray(model.constraint_form_c, dtype=float)
+        # the gradient's nonzero structure: constraint_residual_nz here and in the compiled advance (step_nb)
+        self.constraint_nz = kernels.constraint_nonzeros(self.H_rows, self.H_cols, self.H_vals, self.form_b)
         self.hessian_nonzero = np.ascontiguousarray(model.constraint_hessian_basis[:, model.constraint_H_nonzero].T,
                                                     dtype=float)
         self.G_nonzero = np.ascontiguousarray(model.constraint_G_nonzero, dtype=np.int64)
@@ -357,8 +359,9 @@ class _BoomProblem:
     def _constraint_residual_compiled(self, q, t, lam):
         nb = self._nb
         qh = q if nb.hub_free else self._hub(q, t)[0]
-        return nb.k.constraint_residual(q, qh, nb.off, lam, nb.H_rows, nb.H_cols, nb.H_vals, nb.form_b, nb.form_c,
-                                        nb.width, nb.n_coords)
+        Phi, f = np.empty(nb.form_b.shape[0]), np.empty(nb.n_coords)
+        nb.k.constraint_residual_nz(q, qh, nb.off, lam, nb.constraint_nz, nb.form_c, nb.width, Phi, f)
+        return Phi, f
 
     def newton_residual(self, q, v, a, lam, t):
         """(f, Phi, Phi_q^T lam, M a): forces(q, v, t, False)[0], constraint_residual(q, t, lam) and

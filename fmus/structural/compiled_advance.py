@@ -96,7 +96,7 @@ class CompiledAdvance:
             _f(nb.fixed_mass_values), _i(nb.slot), _i(nb.diag_slots), lay.packed(k.lu),
             _i(problem.rotating_triples), _f(fixed), _f(slope), _f(nb.c), _f(nb.psipsi),
             pairs, _i(problem.rotating_groups),                   # [k.M_GROUPS]: the rotating triples' frames
-            k.bk.constraint_nonzeros(nb.H_rows, nb.H_cols, nb.H_vals, nb.form_b),   # [k.M_CONSTRAINT_NZ]
+            nb.constraint_nz,                                      # [k.M_CONSTRAINT_NZ]
             np.zeros(pairs.shape[1:]))              # [k.M_PAIRS]: the pair matrices' buffer (step_nb._build)
         self.time_buffers = (np.zeros_like(nb.Kg), np.zeros_like(nb.K0), np.zeros((8, 8)), np.zeros_like(nb.T8),
                              np.zeros((8, 8)), np.zeros_like(nb.A), np.zeros(k.T_SIZE))

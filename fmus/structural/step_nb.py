@@ -737,8 +737,9 @@ def outputs(ip, fp, model, inputs, tb, q, v, t, out):
         T += 0.5 * e
     out[O_KINETIC] = T
     out[O_STRAIN] = U
-    Phi, _ = bk.constraint_residual(q, qh, off, np.zeros(ip[I_M]), model[10], model[11], model[12], model[13],
-                                    model[14], ip[I_WIDTH], ip[I_NC])
+    Phi = np.empty(ip[I_M])
+    bk.constraint_residual_nz(q, qh, off, np.zeros(ip[I_M]), model[M_CONSTRAINT_NZ], model[14], ip[I_WIDTH], Phi,
+                              np.empty(ip[I_NC]))
     big = 0.0
     for k in range(Phi.size):
         if abs(Phi[k]) > big or Phi[k] != Phi[k]:
